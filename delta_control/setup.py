@@ -27,5 +27,10 @@ setup(
             'delta_trajectory_node = delta_control.nodes.trajectory_node:main',
             'delta_controller_node = delta_control.nodes.controller_node:main',
         ],
+        # the plant node / hardware bridge closes the loop with this (pluginlib-style: delta_sim
+        # does not depend on delta_control)
+        'delta.control_loops': [
+            'default = delta_control.loop:make_control_loop',
+        ],
     },
 )

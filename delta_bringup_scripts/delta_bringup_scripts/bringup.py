@@ -62,12 +62,27 @@ class SuiteConfig:
     #: further plant parameters for it (serial port, joint calibration, ...) as (name, value) pairs.
     backend: str = "sim"
     plant_extra: tuple[tuple[str, Any], ...] = ()
+    #: Close the loop inside the plant node (realtime only: no DDS hop between measurement and
+    #: command, see delta_control.loop); False runs the controller node.
+    controller_in_loop: bool = False
+
+    def __post_init__(self) -> None:
+        if self.controller_in_loop and self.time_mode != "realtime":
+            raise DeltaError("the controller runs inside the plant loop in realtime mode only; lockstep runs the "
+                             f"controller node (time_mode = {self.time_mode!r})")
+        if self.controller_in_loop and self.scenario:
+            raise DeltaError(f"scenario {self.scenario!r} plays with the controller node: drop the in-loop "
+                             "controller (delta sim --controller-node)")
+
+    @property
+    def nodes(self) -> tuple[NodeSpec, ...]:
+        """The nodes this bringup starts (no controller node when the plant closes the loop)."""
+        return tuple(n for n in SUITE if not (self.controller_in_loop and n is CONTROLLER))
 
 
 def suite_parameters(cfg: SuiteConfig) -> dict[str, dict[str, Any]]:
     """Parameters of every node for ``cfg``: node name -> {parameter: value}."""
-    from delta_control.controllers.mpc import MPCController
-    from delta_control.nodes.controller_node import build_controller
+    from delta_control.loop import build_controller, preview_steps_needed
     from delta_control.scenarios import SCENARIOS
     from delta_description import load_robot
     from delta_kinematics import DeltaKinematics
@@ -93,17 +108,22 @@ def suite_parameters(cfg: SuiteConfig) -> dict[str, dict[str, Any]]:
 
     full_ctrl = {**load_defaults("delta_control", CONTROLLER.name), **ctrl}
     controller, _ = build_controller(full_ctrl, round(1e9 / cfg.rate_hz) * 1e-9)
-    inner = getattr(controller, "inner", controller)
-    preview = int(inner.preview_steps_needed) if preview_wanted and isinstance(inner, MPCController) else 0
-    return {
+    preview = preview_steps_needed(controller) if preview_wanted else 0
+    in_loop = {"controller": cfg.controller, "controller_model_error": float(cfg.model_error)} \
+        if cfg.controller_in_loop else {}
+    out = {
         PLANT.name: {**common, "actuation": actuation, "initial_position_rad": start_list,
                      "payload_kg": float(cfg.payload_kg), "max_steps": int(cfg.max_steps),
-                     "start_paused": bool(cfg.start_paused), "backend": cfg.backend, **dict(cfg.plant_extra)},
+                     "start_paused": bool(cfg.start_paused), "backend": cfg.backend, **in_loop,
+                     **dict(cfg.plant_extra)},
         IK.name: {"robot": cfg.robot},
         CONTROLLER.name: ctrl,
         TRAJECTORY.name: {**common, "preview_steps": preview, "initial_position_rad": start_list,
                           "scenario": cfg.scenario, "scenario_short": cfg.scenario_short},
     }
+    if cfg.controller_in_loop:
+        del out[CONTROLLER.name]
+    return out
 
 
 class _NoAliasDumper(yaml.SafeDumper):
@@ -145,12 +165,13 @@ def make_nodes(params: Mapping[str, Mapping[str, Any]], nodes: tuple[NodeSpec, .
     return out
 
 
-def pipeline_links(actuation: str, lockstep: bool) -> list[str]:
+def pipeline_links(actuation: str, lockstep: bool, controller_in_loop: bool = False) -> list[str]:
     """Topics that need a publisher and a subscriber for the pipeline to be connected."""
     from delta_description.ros import interfaces as ifc
 
-    links = [ifc.JOINT_STATES, ifc.CARTESIAN_SETPOINT, ifc.JOINT_SETPOINT,
-             ifc.JOINT_COMMAND if actuation == "torque" else ifc.MOTOR_COMMAND]
+    links = [ifc.CARTESIAN_SETPOINT, ifc.JOINT_SETPOINT]
+    if not controller_in_loop:  # in the loop, the plant publishes its commands for recorders only
+        links += [ifc.JOINT_STATES, ifc.JOINT_COMMAND if actuation == "torque" else ifc.MOTOR_COMMAND]
     if lockstep:
         links.append(ifc.CLOCK)
     return links

@@ -11,6 +11,7 @@ grid, and hands out :class:`ReferenceSample` objects (with previews) by step ind
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -102,4 +103,97 @@ class ReferenceTable:
             pdt, pp, pv, pa)
 
 
-__all__ = ["ReferenceSample", "ReferenceTable"]
+class SetpointBuffer:
+    """Streamed set-points kept by their stamp (integer ns) and looked up at a measurement's time.
+
+    The trajectory node stamps each sample with the time it is meant for and, in real time, sends
+    it ahead of the clock (parameter ``lead_s``), so the set-point for a joint state stamped ``t``
+    is normally already here when that state is: :meth:`at` returns the newest sample stamped at
+    or before ``t``, carried forward to ``t`` by its velocity and acceleration (at most
+    ``max_extrapolation_s``: a stream that stopped is never extrapolated further). Lockstep uses
+    :meth:`exact`. Stamps arrive in increasing order; an older or equal stamp replaces the
+    samples from that stamp on (a re-send or a re-planned stream).
+
+    Args:
+        capacity: samples kept (the oldest are dropped first).
+        max_extrapolation_s: the longest a sample is carried forward, s.
+    """
+
+    def __init__(self, capacity: int = 2000, max_extrapolation_s: float = 0.02) -> None:
+        if capacity < 1:
+            raise InputError(f"SetpointBuffer capacity must be >= 1, got {capacity}")
+        self.capacity = int(capacity)
+        self.max_extrapolation_s = positive(max_extrapolation_s, "max_extrapolation_s")
+        self._stamps: list[int] = []
+        self._samples: list[ReferenceSample] = []
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    @property
+    def newest(self) -> ReferenceSample | None:
+        """The sample with the latest stamp, or ``None`` while empty."""
+        return self._samples[-1] if self._samples else None
+
+    def add(self, t_ns: int, sample: ReferenceSample) -> None:
+        """Keep ``sample`` for stamp ``t_ns`` (ns)."""
+        if self._stamps and t_ns <= self._stamps[-1]:
+            i = bisect.bisect_left(self._stamps, t_ns)
+            del self._stamps[i:], self._samples[i:]
+        self._stamps.append(int(t_ns))
+        self._samples.append(sample)
+        if len(self._stamps) > self.capacity:
+            del self._stamps[: len(self._stamps) - self.capacity], self._samples[: len(self._samples) - self.capacity]
+
+    def add_segment(self, t_ns: int, offsets_ns: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
+                    preview_steps: int = 0) -> int:
+        """Keep a streamed segment: samples at ``t_ns + offsets_ns[j]`` (ns, evenly spaced, first 0)
+        with positions/velocities/accelerations ``q, qd, qdd`` (P, 3), rad, rad/s, rad/s^2.
+
+        Each of the first ``P - preview_steps`` points becomes a sample carrying the next
+        ``preview_steps`` points as its preview (the MPC's horizon); a segment shorter than that
+        gives one sample with the preview it has. Lockstep sends one sample + preview per message,
+        real time a chunk of samples per message. Returns the number of samples kept.
+        """
+        n_points = int(q.shape[0])
+        pdt = float(offsets_ns[1] - offsets_ns[0]) * 1e-9 if n_points > 1 else 0.0
+        h = max(0, int(preview_steps))
+        n_samples = max(1, n_points - h)
+        for j in range(n_samples):
+            stamp = int(t_ns + offsets_ns[j])
+            end = n_points if n_samples == 1 else j + 1 + h
+            self.add(stamp, ReferenceSample(stamp * 1e-9, q[j], qd[j], qdd[j], preview_dt=pdt if end > j + 1 else 0.0,
+                                            preview_position=q[j + 1:end], preview_velocity=qd[j + 1:end],
+                                            preview_acceleration=qdd[j + 1:end]))
+        return n_samples
+
+    def exact(self, t_ns: int) -> ReferenceSample | None:
+        """The sample stamped exactly ``t_ns``, or ``None``."""
+        i = bisect.bisect_left(self._stamps, t_ns)
+        return self._samples[i] if i < len(self._stamps) and self._stamps[i] == t_ns else None
+
+    def prune_before(self, t_ns: int) -> None:
+        """Forget samples stamped before ``t_ns`` except the newest of them (still needed by :meth:`at`)."""
+        i = bisect.bisect_right(self._stamps, t_ns) - 1
+        if i > 0:
+            del self._stamps[:i], self._samples[:i]
+
+    def at(self, t_ns: int) -> ReferenceSample | None:
+        """The reference for time ``t_ns`` (see the class docstring); the first sample if every
+        sample is later (start-up); ``None`` while empty."""
+        if not self._stamps:
+            return None
+        i = bisect.bisect_right(self._stamps, t_ns) - 1
+        if i < 0:
+            return self._samples[0]
+        s = self._samples[i]
+        tau = min((t_ns - self._stamps[i]) * 1e-9, self.max_extrapolation_s)
+        if tau <= 0.0:
+            return s
+        return ReferenceSample(
+            s.t + tau, s.position + tau * s.velocity + 0.5 * tau * tau * s.acceleration,
+            s.velocity + tau * s.acceleration, s.acceleration, None, None, None,
+            s.preview_dt, s.preview_position, s.preview_velocity, s.preview_acceleration)
+
+
+__all__ = ["ReferenceSample", "ReferenceTable", "SetpointBuffer"]

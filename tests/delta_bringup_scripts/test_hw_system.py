@@ -38,11 +38,13 @@ from delta_sim.hardware.emulator import DriverEmulator
 BIN = Path(sys.executable).parent
 pytestmark = pytest.mark.system
 #: Tracking tolerance of the 0.5 Hz, 100 mm circle over the emulated hardware (delta hw
-#: defaults: PD + gravity, torque mode, 250 Hz): measured RMS 14-16 mm, max 44-47 mm on a quiet
-#: project VM, but up to RMS 33 mm / max 82 mm in CI runs (the wall-clock loop of Python processes
-#: jitters; see docs/serial_protocol.md). The bound says "follows the circle": standing still at
-#: the centre would give 100 mm RMS, at the start point ~141 mm.
-CIRCLE_RMS_MM = 50.0
+#: defaults: computed torque in the bridge's loop, motor actuation, 250 Hz), approach included.
+#: Measured on the project VM: RMS 1.7-2.9 mm, median ~1 mm, max 7.5-17 mm (the approach); a
+#: stall of the whole VM (up to 350 ms seen, the drivers' watchdog trips and the stack recovers)
+#: during the circle gave RMS 15-20 mm, max ~70 mm. So the median carries the precision claim and
+#: RMS/max only bound the stall case (standing still at the centre would give 100 mm everywhere).
+CIRCLE_MEDIAN_MM = 3.0
+CIRCLE_RMS_MM = 40.0
 CIRCLE_MAX_MM = 130.0
 
 
@@ -103,10 +105,10 @@ def test_new_user_session_target_and_circle(ros_env: dict[str, str]) -> None:
         assert err_mm < 1.0
         out = _delta(ros_env, "circle", "--timeout", "60")
         assert out.returncode == 0, out.stdout + out.stderr
-        m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
+        m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
         assert m is not None, out.stdout
-        n, rms, mx = int(m.group(1)), float(m.group(2)), float(m.group(3))
-        assert n > 500 and rms < CIRCLE_RMS_MM and mx < CIRCLE_MAX_MM, out.stdout
+        n, rms, med, mx = int(m.group(1)), float(m.group(2)), float(m.group(3)), float(m.group(4))
+        assert n > 1000 and med < CIRCLE_MEDIAN_MM and rms < CIRCLE_RMS_MM and mx < CIRCLE_MAX_MM, out.stdout
         # (a VM stall can briefly delay the status stream: reported and recovered; no latched fault)
         assert not any(("driver fault" in x or "mismatch" in x) for x in hw.lines), "\n".join(hw.lines)
         assert hw.stop() == 0

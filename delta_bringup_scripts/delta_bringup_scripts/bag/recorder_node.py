@@ -306,8 +306,8 @@ def wait_recorder_matched(sup: Any, bag_dir: Path, topics: Sequence[str], timeou
     """Wait until the recorder started by :func:`start_recorder` for ``bag_dir`` is matched with a
     publisher on every topic of ``topics``; returns the time it took.
 
-    ``delta sim --record`` starts the trajectory node (whose first set-point starts a lockstep
-    run) only after this, so the bag holds the run from its first period.
+    ``delta sim --record`` starts its paused plant only after this, so the bag holds the run from
+    its first period; ``delta hw --record`` waits for it before it reports the suite up.
 
     Raises:
         DeltaError: a supervised process exited, or not matched within ``timeout_s``.

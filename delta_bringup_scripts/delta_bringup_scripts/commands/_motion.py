@@ -39,6 +39,7 @@ class Watch:
     ee: dict[int, np.ndarray] = field(default_factory=dict)
     desired: dict[int, np.ndarray] = field(default_factory=dict)
     last_ee: np.ndarray | None = None
+    last_ee_ns: int = -1
 
 
 class MotionClient:
@@ -64,12 +65,17 @@ class MotionClient:
 
         def on_ee(m: Any) -> None:
             p = np.array([m.point.x, m.point.y, m.point.z])
-            w.ee[time_ns(m.header.stamp)] = p
+            t = time_ns(m.header.stamp)
+            w.ee[t] = p
             w.last_ee = p
+            w.last_ee_ns = max(w.last_ee_ns, t)
 
         def on_desired(m: Any) -> None:
-            t, _, p, _, _ = cartesian_setpoint_arrays(m)
-            w.desired[t] = p[0]
+            # every point: real time sends chunks of samples; a preview point is overwritten by
+            # the later message that carries it as its sample
+            t, offsets, p, _, _ = cartesian_setpoint_arrays(m)
+            for off, pj in zip(offsets, p, strict=True):
+                w.desired[int(t + off)] = pj
 
         n = self.node
         n.create_subscription(String, ifc.MOTION_STATUS, on_status, ifc.LATCHED_QOS)
@@ -118,49 +124,69 @@ class MotionClient:
                     return text.startswith("accepted"), text
         raise DeltaError("the trajectory node did not answer the request")
 
+    #: The tool must stay within the tolerance this long (by its stamps) to count as arrived: a
+    #: transient that passes through the tolerance on its way to an overshoot has not arrived.
+    settle_s = 0.3
+
     def wait_done(self, goal: np.ndarray | None, tolerance_m: float, timeout_s: float) -> tuple[bool, float]:
-        """Wait for status idle (after the verdict) and, with ``goal``, arrival within tolerance.
+        """Wait for status idle (after the verdict) and, with ``goal``, for the tool to settle within
+        the tolerance (``settle_s`` of measurements in a row).
 
         Returns (done, final error in m, NaN if no position was heard).
         """
         seen = len(self.watch.statuses)
         end = time.monotonic() + timeout_s
         idle = False
+        inside_since: int | None = None  # stamp of the first measurement of the current run inside
         while time.monotonic() < end:
             self.rclpy.spin_once(self.node, timeout_sec=0.05)
             idle = idle or any(s == "idle" for s in self.watch.statuses[seen:])
-            p = self.watch.last_ee
-            if idle and (goal is None or (p is not None and np.linalg.norm(p - goal) <= tolerance_m)):
+            if not idle:
+                continue
+            if goal is None:
                 self.spin_for(0.2)
+                break
+            latest = self.watch.last_ee_ns
+            if latest < 0:
+                continue
+            if np.linalg.norm(self.watch.ee[latest] - goal) > tolerance_m:
+                inside_since = None
+            elif inside_since is None:
+                inside_since = latest
+            elif (latest - inside_since) * 1e-9 >= self.settle_s:
                 break
         p = self.watch.last_ee
         err = math.nan if p is None or goal is None else float(np.linalg.norm(p - goal))
-        ok = idle and (goal is None or err <= tolerance_m)
+        ok = idle and (goal is None or (inside_since is not None and err <= tolerance_m))
         return ok, err
 
-    def tracking_error(self, since_ns: int) -> tuple[float, float, int]:
-        """RMS and max |measured - desired| tool position (m) over stamps after ``since_ns``."""
+    def tracking_error(self, since_ns: int) -> tuple[float, float, float, int]:
+        """RMS, median and max |measured - desired| tool position (m) over stamps after ``since_ns``,
+        and the number of samples compared."""
         w = self.watch
         common = sorted(t for t in w.ee.keys() & w.desired.keys() if t > since_ns)
         if common:  # lockstep: measured and desired share the stamps t_k
             e = np.linalg.norm(np.stack([w.ee[t] - w.desired[t] for t in common]), axis=1)
-            return float(np.sqrt(np.mean(e**2))), float(np.max(e)), len(common)
+            return _stats(e)
         # realtime: the plant stamps its own ticks; compare with the nearest set-point within half
         # a set-point period
         ds = np.array(sorted(t for t in w.desired if t > since_ns), dtype=np.int64)
         es = np.array(sorted(t for t in w.ee if t > since_ns), dtype=np.int64)
         if ds.size < 2 or es.size == 0:
-            return math.nan, math.nan, 0
+            return math.nan, math.nan, math.nan, 0
         half = int(np.median(np.diff(ds))) // 2
         idx = np.clip(np.searchsorted(ds, es), 1, ds.size - 1)
         nearest = np.where(es - ds[idx - 1] <= ds[idx] - es, ds[idx - 1], ds[idx])
         keep = np.abs(nearest - es) <= half
         if not keep.any():
-            return math.nan, math.nan, 0
+            return math.nan, math.nan, math.nan, 0
         e = np.linalg.norm(np.stack([w.ee[int(a)] - w.desired[int(b)] for a, b in zip(es[keep], nearest[keep],
                                                                                      strict=True)]), axis=1)
-        common = list(es[keep])
-        return float(np.sqrt(np.mean(e**2))), float(np.max(e)), len(common)
+        return _stats(e)
+
+
+def _stats(e: np.ndarray) -> tuple[float, float, float, int]:
+    return float(np.sqrt(np.mean(e**2))), float(np.median(e)), float(np.max(e)), int(e.size)
 
 
 def run_motion(name: str, args: argparse.Namespace) -> int:
@@ -178,13 +204,13 @@ def run_motion(name: str, args: argparse.Namespace) -> int:
             return 0
         start_stamp = max(client.watch.ee, default=0)
         done, _ = client.wait_done(None, args.tolerance, args.timeout)
-        rms, mx, n = client.tracking_error(start_stamp)
+        rms, med, mx, n = client.tracking_error(start_stamp)
         took = time.monotonic() - t_wall
         if not done:
             print(f"delta {name}: not finished after {args.timeout:g} s")
             return EXIT_TIMEOUT
         print(f"delta {name}: done in {took:.1f} s wall; tracking error over {n} samples: "
-              f"RMS {rms * 1e3:.4f} mm, max {mx * 1e3:.4f} mm")
+              f"RMS {rms * 1e3:.4f} mm, median {med * 1e3:.4f} mm, max {mx * 1e3:.4f} mm")
         return 0
     finally:
         client.close()

@@ -2,7 +2,9 @@
 
 The same bringup as ``delta sim --mode realtime --actuation motor``, with the plant node's
 backend switched to ``serial`` (docs/serial_protocol.md). The plant node first homes the
-joints and moves them to the start pose; the other nodes connect once it publishes.
+joints and moves them to the start pose; the other nodes connect once it publishes. The
+controller runs inside the plant node on every status frame (:mod:`delta_control.loop`), unless
+``--controller-node``.
 """
 
 from __future__ import annotations
@@ -18,14 +20,14 @@ HELP = "start the suite on the serial motor drivers (real robot or delta driver-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", required=True, help="serial device of the driver boards (e.g. /dev/ttyUSB0)")
     parser.add_argument("--baud", type=int, default=460800, help="baud rate (default 460800)")
-    parser.add_argument("--controller", choices=("pid", "pdg", "ctc", "mpc"), default="pdg",
-                        help="control law (default pdg: PD + gravity; ctc's 40 rad/s loop oscillates with the "
-                             "~5 ms DDS + serial loop delay measured on the project VM, see docs/serial_protocol.md)")
+    parser.add_argument("--controller", choices=("pid", "pdg", "ctc", "mpc"), default="ctc",
+                        help="control law (default ctc: computed torque; run by the bridge on every status frame)")
     add_robot_argument(parser)
-    parser.add_argument("--actuation", choices=("torque", "motor"), default="torque",
-                        help="torque: the controller sends joint torques and the bridge turns them into volts with "
-                             "the newest measured speed at every status (default; robust to DDS delay); motor: the "
-                             "controller sends volts")
+    parser.add_argument("--actuation", choices=("torque", "motor"), default="motor",
+                        help="motor: the controller's torque goes through its own motor model (deadbeat current law "
+                             "on the drivers' measured current) to volts (default); torque: the bridge turns the "
+                             "torque into volts with its steady-state motor model and the newest measured speed "
+                             "(less precise: see docs/serial_protocol.md)")
     parser.add_argument("--rate", type=float, default=250.0, metavar="HZ",
                         help="status/command exchange rate = control rate (default 250: what the whole Python/DDS "
                              "suite sustains on a shared 2-core machine; the link itself does 500-1000, see "
@@ -51,6 +53,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="status age at which the bridge stops commanding (default 0.1)")
     parser.add_argument("--connect-timeout", type=float, default=90.0, metavar="S",
                         help="give up if homing + connecting takes longer (default 90)")
+    parser.add_argument("--realtime-priority", type=int, default=40, metavar="N",
+                        help="run the bridge's loop under SCHED_FIFO at N when the OS allows (root or CAP_SYS_NICE); "
+                             "0 = normal scheduling (default 40)")
+    parser.add_argument("--controller-node", action="store_true",
+                        help="run the controller as its own node, closing the loop over DDS (default: the bridge "
+                             "runs it on every status frame)")
     parser.add_argument("--record", type=Path, default=None, metavar="DIR",
                         help="also record every topic (delta record)")
 
@@ -68,7 +76,8 @@ def plant_parameters(args: argparse.Namespace) -> dict[str, object]:
             "homing": args.homing, "home_switch_rad": [float(x) for x in args.home_switch],
             "homing_speed_rad_s": args.homing_speed, "driver_watchdog_s": args.watchdog,
             "driver_watchdog_action": args.watchdog_action, "status_timeout_s": args.status_timeout,
-            "homing_timeout_s": max(1.0, min(600.0, args.connect_timeout * 0.8))}
+            "homing_timeout_s": max(1.0, min(600.0, args.connect_timeout * 0.8)),
+            "realtime_priority": int(args.realtime_priority)}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
     sim_args = argparse.Namespace(
         controller=args.controller, mode="realtime", robot=args.robot, rate=args.rate, actuation=args.actuation,
         scenario="", short=False, payload=0.0, model_error=0.0, single_process=False,
+        controller_node=args.controller_node,
         connect_timeout=args.connect_timeout, record=args.record, backend="serial",
         plant_extra=tuple(plant_parameters(args).items()))
     print(f"delta hw: plant node -> serial drivers on {args.port} ({args.baud} baud, {args.rate:g} Hz); "

@@ -39,6 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--payload", type=float, default=0.0, metavar="KG", help="unmodelled payload on the plant")
     parser.add_argument("--model-error", type=float, default=0.0, metavar="FRACTION",
                         help="scale the controller model's masses by 1 + FRACTION")
+    parser.add_argument("--controller-node", action="store_true",
+                        help="realtime: run the controller as its own node, closing the loop over DDS (by default "
+                             "the plant node runs it in its loop: no DDS hop between measurement and command). "
+                             "Lockstep always runs the controller node")
     parser.add_argument("--single-process", action="store_true",
                         help="run every node in this process on one executor")
     parser.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
@@ -56,7 +60,11 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
                        actuation=args.actuation, scenario=args.scenario,
                        scenario_short=args.short, payload_kg=args.payload, model_error=args.model_error,
                        backend=getattr(args, "backend", "sim"), plant_extra=getattr(args, "plant_extra", ()),
-                       start_paused=getattr(args, "record", None) is not None)
+                       # a recorded simulation starts paused (the bag holds it from step 0); real
+                       # hardware cannot pause: its bag starts once the recorder hears every topic
+                       start_paused=getattr(args, "record", None) is not None
+                       and getattr(args, "backend", "sim") == "sim",
+                       controller_in_loop=args.mode == "realtime" and not args.controller_node and not args.scenario)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,7 +72,6 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from delta_bringup_scripts.bringup import (
-        SUITE,
         make_nodes,
         pipeline_links,
         start_processes,
@@ -79,15 +86,15 @@ def run(args: argparse.Namespace) -> int:
     cfg = suite_config(args)
     params = suite_parameters(cfg)
     actuation = params["plant_node"]["actuation"]
-    links = pipeline_links(actuation, cfg.time_mode == "lockstep")
-    names = [s.name for s in SUITE]
+    links = pipeline_links(actuation, cfg.time_mode == "lockstep", cfg.controller_in_loop)
+    names = [s.name for s in cfg.nodes]
     if args.single_process:
         if args.record is not None:
             from delta_description.errors import InputError
 
             raise InputError("--record runs the recorder as a process of its own: drop --single-process")
         rclpy.init()
-        nodes = make_nodes(params)
+        nodes = make_nodes(params, cfg.nodes)
         print(f"delta sim: {', '.join(names)} in one process (pid {os.getpid()}), "
               f"{cfg.time_mode}, controller {cfg.controller}; Ctrl-C to stop", flush=True)
         try:
@@ -109,17 +116,18 @@ def run(args: argparse.Namespace) -> int:
             from delta_description.ros.interfaces import EE_POSITION
 
             bag_dir = start_recorder(sup, args.record, params_file)
-            start_processes(sup, params_file)
+            start_processes(sup, params_file, cfg.nodes)
             wait_recorder_matched(sup, bag_dir, [*links, EE_POSITION], args.connect_timeout)
         else:
-            start_processes(sup, params_file)
+            start_processes(sup, params_file, cfg.nodes)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # our handlers stop the children
         watcher = rclpy.create_node("delta_sim_supervisor")
         try:
             took = wait_connected(watcher, links, names, args.connect_timeout, sup)
             if cfg.start_paused:
                 start_plant(watcher, args.connect_timeout)
-            print(f"delta sim: connected in {took:.2f} s ({cfg.time_mode}, controller {cfg.controller}, "
+            where = " in the plant loop" if cfg.controller_in_loop else ""
+            print(f"delta sim: connected in {took:.2f} s ({cfg.time_mode}, controller {cfg.controller}{where}, "
                   f"{actuation} actuation, robot {cfg.robot}, {cfg.rate_hz:g} Hz"
                   + (f", scenario {cfg.scenario}" if cfg.scenario else "") + ")", flush=True)
             for c in sup.children:

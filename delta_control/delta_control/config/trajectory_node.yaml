@@ -16,5 +16,7 @@ trajectory_node:
     pick_cycles: 1
     speed_fraction: 0.5
     check_torque: true
+    lead_s: 0.2
+    chunk_steps: 10
     scenario: ""
     scenario_short: false

@@ -10,7 +10,10 @@ parameter (``pid``, ``pdg``, ``ctc``, ``mpc``; built exactly as ``delta run`` bu
 Time: in ``lockstep`` the command for the joint state of tick ``k`` is computed only once the
 set-point stamped ``t_k`` is there (the trajectory node sends it a tick ahead); a repeated joint
 state (the plant re-sends while it waits) is answered with the same, cached command. In
-``realtime`` every joint state is answered at once with the newest set-point.
+``realtime`` every joint state is answered at once with the set-point for its stamp (the
+trajectory node sends them ``lead_s`` ahead; :class:`delta_control.reference.SetpointBuffer`).
+``delta sim --mode realtime`` and ``delta hw`` close the loop inside the plant node instead
+(:mod:`delta_control.loop`); this node is then not started unless ``--controller-node``.
 
 Safety: until the first set-point arrives, and whenever set-points stop for longer than
 ``setpoint_timeout_s``, the controller holds the last set-point position (zero velocity); it
@@ -20,7 +23,6 @@ says so in the log and on ``/diagnostics``. A malformed message is counted and d
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -29,10 +31,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from delta_control.controllers.base import Controller
-from delta_control.reference import ReferenceSample
-from delta_description import load_robot
-from delta_description.errors import DeltaError, InputError, ParameterError
+from delta_control.loop import build_controller, preview_steps_needed
+from delta_control.reference import ReferenceSample, SetpointBuffer
+from delta_description.errors import DeltaError, InputError
 from delta_description.ros import interfaces as ifc
 from delta_description.ros.convert import (
     diagnostic_array,
@@ -69,26 +70,6 @@ PARAMS = [
 ]
 
 
-def build_controller(p: dict[str, Any], dt: float) -> tuple[Controller, Any]:
-    """The controller (and its scenario setup) for node parameters ``p``, exactly as ``delta run``."""
-    from delta_control.scenarios import SCENARIOS, ScenarioSetup, make_controller
-    from delta_control.trajectory import StepJointReference
-    from delta_kinematics import DeltaKinematics
-
-    robot = load_robot(p["robot"])
-    model_robot = robot.with_mass_error(p["model_error"]) if p["model_error"] else robot
-    if p["scenario"]:
-        if p["scenario"] not in SCENARIOS:
-            raise ParameterError(f"{NODE_NAME}: parameter 'scenario' = {p['scenario']!r} is not one of "
-                                 f"{sorted(SCENARIOS)}")
-        setup = SCENARIOS[p["scenario"]].build(robot, DeltaKinematics.from_robot(robot), p["scenario_short"])
-    else:
-        q0 = np.asarray(p["initial_position_rad"], dtype=np.float64)
-        setup = ScenarioSetup(StepJointReference(q0, q0, 0.0, 1.0), q0, (0.0, 0.0), mode=p["actuation"],
-                              pid_preset=p["pid_preset"])
-    return make_controller(p["controller"], model_robot, dt, p["actuation"], setup), setup
-
-
 class ControllerNode(Node):
     """One controller behind ROS topics (see the module docstring)."""
 
@@ -99,10 +80,11 @@ class ControllerNode(Node):
         self.dt_ns = round(1e9 / p["rate_hz"])
         self.controller, setup = build_controller(p, self.dt_ns * 1e-9)
         self.controller.reset()
+        self.preview_steps = preview_steps_needed(self.controller)
         self.lockstep = p["time_mode"] == "lockstep"
         q0 = np.asarray(setup.initial_theta, dtype=np.float64)
         self.hold_ref = ReferenceSample.hold(q0)
-        self.setpoints: OrderedDict[int, ReferenceSample] = OrderedDict()
+        self.setpoints = SetpointBuffer()
         self.latest_ref: ReferenceSample | None = None
         self.pending: tuple[int, JointSample] | None = None
         self.pending_since = 0.0
@@ -136,17 +118,12 @@ class ControllerNode(Node):
         except InputError as exc:
             self._drop("set-point", exc)
             return
-        pdt = float(offsets[1] - offsets[0]) * 1e-9 if len(offsets) > 1 else 0.0
-        ref = ReferenceSample(t_ns * 1e-9, q[0], qd[0], qdd[0], preview_dt=pdt,
-                              preview_position=q[1:], preview_velocity=qd[1:], preview_acceleration=qdd[1:])
+        self.setpoints.add_segment(t_ns, offsets, q, qd, qdd, self.preview_steps)
         self.last_setpoint_wall = time.monotonic()
         if self.holding_reported:
             self.holding_reported = False
             self.get_logger().info("set-points are back")
-        self.latest_ref = ref
-        self.setpoints[t_ns] = ref
-        while len(self.setpoints) > 1000:
-            self.setpoints.popitem(last=False)
+        self.latest_ref = self.setpoints.newest
         self._try_answer()
 
     def _on_state(self, msg: JointState) -> None:
@@ -164,8 +141,10 @@ class ControllerNode(Node):
             self.pub.publish(self.last_answer[1])  # the plant re-sent: our answer was lost
             return
         sample = JointSample(t_ns * 1e-9, q, np.nan_to_num(qd), np.nan_to_num(effort))
-        if not self.lockstep:
-            self._answer(t_ns, sample, self.latest_ref or self.hold_ref)
+        if not self.lockstep:  # the set-point for this state's stamp (sent ahead by the trajectory node)
+            ref = self.setpoints.at(t_ns) if self.latest_ref is not None else None
+            self.setpoints.prune_before(t_ns)
+            self._answer(t_ns, sample, ref or self.hold_ref)
             return
         self.pending = (t_ns, sample)
         self.pending_since = time.monotonic()
@@ -176,12 +155,11 @@ class ControllerNode(Node):
         if self.pending is None:
             return
         t_ns, sample = self.pending
-        ref = self.setpoints.get(t_ns)
+        ref = self.setpoints.exact(t_ns)
         if ref is None:
             return
         self.pending = None
-        while self.setpoints and next(iter(self.setpoints)) < t_ns:  # stamps arrive in order
-            self.setpoints.popitem(last=False)
+        self.setpoints.prune_before(t_ns)
         self._answer(t_ns, sample, ref)
 
     def _answer(self, t_ns: int, sample: JointSample, ref: ReferenceSample) -> None:
@@ -228,6 +206,7 @@ class ControllerNode(Node):
             self._answer(t_ns, sample, ReferenceSample.hold(self.hold_ref.position, t_ns * 1e-9))
         if not self.lockstep and silent:
             self.latest_ref = None  # realtime: answer with the hold reference
+            self.setpoints = SetpointBuffer()
 
     def _diagnose(self, level: int, message: str) -> None:
         self.pub_diag.publish(diagnostic_array(

@@ -14,12 +14,18 @@ a NaN/inf, unreachable or infeasible one is rejected, logged and reported on
 ``/delta/motion_status``; the robot keeps holding or finishing what it does. Accepted motions are
 queued and run one after the other.
 
-Output: ``/delta/cartesian_setpoint`` (``trajectory_msgs/MultiDOFJointTrajectory``): one message
-per control tick with the sample at ``header.stamp`` and ``preview_steps`` further samples.
+Output: ``/delta/cartesian_setpoint`` (``trajectory_msgs/MultiDOFJointTrajectory``): samples
+on the control grid from ``header.stamp`` on, ``time_from_start = j dt``: in lockstep one message
+per tick (its sample and ``preview_steps`` further samples), in real time ``chunk_steps`` samples
+(plus the preview) per message.
 
 Time: in ``lockstep`` the node follows ``/clock`` from the plant and publishes the set-point of
 tick ``k + 1`` when tick ``k`` arrives (one tick ahead, so the controller never waits for it); in
-``realtime`` a wall timer publishes the set-point of the current tick.
+``realtime`` a wall timer publishes the set-point of the tick ``lead_s`` ahead of the wall clock,
+stamped with the time it is for (the controller looks it up by its joint state's stamp, so the
+DDS delay of the set-point chain does not lag the reference; a new goal starts ``lead_s`` later),
+``chunk_steps`` ticks per message (points at ``time_from_start = j dt``; fewer messages is what
+keeps a 2-core machine from saturating: rclpy costs ~0.1-0.3 ms per message and hop).
 
 Scenario mode (``scenario`` parameter set): the node plays a named scenario of
 :mod:`delta_control.scenarios` from t = 0 instead, sample for sample what ``delta run`` feeds
@@ -74,6 +80,10 @@ PARAMS = [
     ParamSpec("speed_fraction", float, "automatic goal timing: fraction of the Cartesian speed limit",
               min=0.01, max=1.0),
     ParamSpec("check_torque", bool, "refuse motions whose inverse-dynamics torque exceeds the limit"),
+    ParamSpec("lead_s", float, "realtime: send each set-point this long before its stamp, s (the controller "
+              "looks it up by the joint state's stamp, so DDS delay does not lag the reference)", min=0.0, max=1.0),
+    ParamSpec("chunk_steps", int, "realtime: control ticks per set-point message (each message carries that many "
+              "samples, plus the preview)", min=1, max=1000),
     ParamSpec("scenario", str, "play this delta_control scenario from t = 0 ('' = serve goals)"),
     ParamSpec("scenario_short", bool, "play the shortened version of the scenario"),
 ]
@@ -92,6 +102,8 @@ class TrajectoryNode(Node):
         self.dt = self.dt_ns * 1e-9
         self.preview = p["preview_steps"]
         self.lockstep = p["time_mode"] == "lockstep"
+        self.lead_steps = 0 if self.lockstep else math.ceil(p["lead_s"] / self.dt - 1e-9)
+        self.chunk = 1 if self.lockstep else p["chunk_steps"]
         self.requests = 0
         self.table: Any = None  # scenario mode: a ReferenceTable
         if p["scenario"]:
@@ -202,20 +214,22 @@ class TrajectoryNode(Node):
             self._status("idle")
 
     # ----- streaming -----------------------------------------------------------------------
-    def _setpoints(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _setpoints(self, k: int, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Ticks ``k .. k + count - 1`` and the preview after them."""
+        extra = count - 1 + self.preview
         if self.table is not None:
             n = len(self.table)
-            idx = np.minimum(np.arange(k, k + self.preview + 1), n - 1)
+            idx = np.minimum(np.arange(k, k + extra + 1), n - 1)
             s = self.table.samples
             return s.cartesian_position[idx], s.cartesian_velocity[idx], s.cartesian_acceleration[idx]
         if self.sequencer is None:  # pragma: no cover - one of the two is always set
             raise InputError("trajectory node has neither a scenario nor a sequencer")
-        return self.sequencer.setpoints(k, self.preview)
+        return self.sequencer.setpoints(k, extra)
 
-    def _publish(self, k: int, stamp_ns: int) -> None:
-        p, v, a = self._setpoints(k)
+    def _publish(self, k: int, stamp_ns: int, count: int = 1) -> None:
+        p, v, a = self._setpoints(k, count)
         self.pub.publish(cartesian_setpoint_msg(stamp_ns, self.dt_ns, p, v, a))
-        self.last_published_k = max(self.last_published_k, k)
+        self.last_published_k = max(self.last_published_k, k + count - 1)
 
     def _on_clock(self, msg: Clock) -> None:
         k = time_ns(msg.clock) // self.dt_ns
@@ -230,9 +244,10 @@ class TrajectoryNode(Node):
         now = self.get_clock().now().nanoseconds
         if self.t0_wall_ns is None:
             self.t0_wall_ns = now
-        k = (now - self.t0_wall_ns) // self.dt_ns
-        if k > self.last_published_k:
-            self._publish(int(k), int(self.t0_wall_ns + k * self.dt_ns))
+        k = (now - self.t0_wall_ns) // self.dt_ns + self.lead_steps
+        while self.last_published_k < k:  # a late timer catches up
+            j = self.last_published_k + 1
+            self._publish(j, int(self.t0_wall_ns + j * self.dt_ns), self.chunk)
 
 
 def main(argv: list[str] | None = None) -> int:

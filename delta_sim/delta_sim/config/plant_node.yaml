@@ -19,6 +19,11 @@ plant_node:
     max_steps: 0
     diagnostics_period_s: 1.0
     start_paused: false
+    # in-loop control (realtime; delta sim --mode realtime and delta hw set it)
+    controller: ""
+    controller_model_error: 0.0
+    setpoint_timeout_s: 1.0
+    realtime_priority: 0
     backend: sim
     # backend: serial (the motor drivers; delta hw sets these)
     serial_port: ""

@@ -270,6 +270,8 @@ class SerialDriverBackend(JointBackend):
             raise
         self.referenced = True
         self._homed_boot = self.boot_id
+        with self._lock:
+            self._unread.clear()  # readings taken while homing are not the consumer's
         self._log("info", f"referenced: offsets {np.round(self.offset_rad, 5).tolist()} rad; at "
                           f"{np.round(self._sample.position_rad, 4).tolist()} rad")
         return self._sample

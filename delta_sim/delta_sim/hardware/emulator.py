@@ -645,6 +645,10 @@ def add_arguments(ap: object) -> None:
                     help=f"a timed fault, seconds after start; KIND one of {', '.join(FAULT_KINDS)}; ARG = rate, "
                          "latency s, or joint 1..3 (e.g. silent@20+2, freeze-encoder@30+5:2, unplug@40+3)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the byte faults")
+    ap.add_argument("--realtime-priority", type=int, default=45, metavar="N",
+                    help="run the firmware and link threads under SCHED_FIFO at N when the OS allows (a firmware "
+                         "runs on its own MCU; on a shared machine this keeps planners and clients from delaying "
+                         "it); 0 = normal scheduling (default 45)")
 
 
 def run(args: object) -> int:
@@ -656,6 +660,9 @@ def run(args: object) -> int:
     for kind, _, _, _ in timed:
         if kind not in FAULT_KINDS:
             raise ParameterError(f"unknown fault kind {kind!r}; known: {list(FAULT_KINDS)}")
+    from delta_sim.realtime import set_realtime_priority
+
+    sched = set_realtime_priority(a.realtime_priority)  # type: ignore[attr-defined]  # threads below inherit it
     emu = DriverEmulator(robot, a.link, tuple(a.initial), tuple(a.direction),  # type: ignore[attr-defined]
                          tuple(a.home_switch), seed=a.seed)  # type: ignore[attr-defined]
     emu.set_link_faults("both", bit_flip_rate=a.bit_flip_rate, drop_rate=a.drop_rate,  # type: ignore[attr-defined]
@@ -667,7 +674,7 @@ def run(args: object) -> int:
         emu.trace = []
     emu.start()
     print(f"delta driver-emulator: driver boards on {emu.device} (-> {emu.link.pc_device_real}), "
-          f"robot {robot.name}, boot id {emu.boot_id:08x}", flush=True)
+          f"robot {robot.name}, boot id {emu.boot_id:08x}, {sched}", flush=True)
     print(f"  start the stack with: delta hw --port {emu.device}", flush=True)
     print("Ctrl-C to stop.", flush=True)
     t0 = time.monotonic()

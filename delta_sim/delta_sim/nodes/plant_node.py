@@ -18,6 +18,14 @@ Time modes (parameter ``time_mode``):
 
 A command that is malformed (wrong names, NaN) is rejected and counted; the plant never applies it.
 
+In-loop control (parameter ``controller``, realtime only; what ``delta sim --mode realtime`` and
+``delta hw`` do): the node closes the loop itself with a :mod:`delta_control.loop` controller
+(found through the ``delta.control_loops`` entry point), stepped on every joint sample the moment
+it exists, with the set-points of ``/delta/joint_setpoint`` looked up by the sample's stamp; it
+publishes the command it applies on the command topic (for recorders) instead of subscribing it.
+No DDS hop lies between measurement and command. When set-points stop for
+``setpoint_timeout_s`` it holds the last set-point's position (reported on ``/diagnostics``).
+
 Backends (parameter ``backend``): ``sim`` is :class:`delta_sim.DeltaPlant`; ``serial`` is the
 hardware bridge, :class:`delta_sim.hardware.bridge.SerialDriverBackend`, with the same topics:
 realtime and motor actuation only (the drivers take volts / PWM duty). Before it publishes
@@ -43,12 +51,14 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from delta_description import load_robot
 from delta_description.errors import DeltaError, InputError
 from delta_description.ros import interfaces as ifc
 from delta_description.ros.convert import (
     diagnostic_array,
+    joint_setpoint_arrays,
     joint_state_arrays,
     joint_state_msg,
     point_stamped_msg,
@@ -87,6 +97,16 @@ PARAMS = [
     ParamSpec("diagnostics_period_s", float, "period of the /diagnostics summary, s", min=0.01, max=60.0),
     ParamSpec("start_paused", bool, "publish the initial state but do not step until /delta/plant/start is "
               "called (lets recorders and test probes match every topic first)"),
+    ParamSpec("controller", str, "realtime: close the loop inside this node with this control law, stepped on "
+              "every joint sample (set-points in on /delta/joint_setpoint; the commands applied are published on "
+              "the command topic); '' = commands come from the controller node",
+              choices=("", "pid", "pdg", "ctc", "mpc")),
+    ParamSpec("controller_model_error", float, "in-loop controller: scale every mass of its model by 1 + this",
+              min=-0.9, max=10.0),
+    ParamSpec("setpoint_timeout_s", float, "in-loop controller: wall time without a set-point before it holds the "
+              "last set-point's position, s", min=0.01, max=600.0),
+    ParamSpec("realtime_priority", int, "realtime: run this node's loop (executor and serial reader threads) "
+              "under SCHED_FIFO at this priority when the OS allows; 0 = normal scheduling", min=0, max=99),
     ParamSpec("backend", str, "'sim' (the simulated plant) or 'serial' (the motor drivers on serial_port; "
               "realtime only)", choices=("sim", "serial")),
     ParamSpec("serial_port", str, "serial: device of the driver boards (e.g. /dev/ttyUSB0)"),
@@ -164,6 +184,27 @@ def make_backend(node: Node, p: dict[str, Any], robot: Any) -> JointBackend:
     return SerialDriverBackend(robot, cfg, log=log, mode=p["actuation"])
 
 
+def load_control_loop(p: dict[str, Any]) -> Any:
+    """The in-loop controller for ``p['controller']``, from the ``delta.control_loops`` entry point
+    (``delta_control.loop.make_control_loop``: delta_sim does not depend on delta_control)."""
+    from importlib.metadata import entry_points
+
+    from delta_description.errors import ParameterError
+
+    if p["time_mode"] != "realtime":
+        raise ParameterError(f"{NODE_NAME}: parameter 'controller' = {p['controller']!r} closes the loop in the "
+                             "plant, which is for time_mode 'realtime'; lockstep runs the controller node")
+    found = [e for e in entry_points(group="delta.control_loops") if e.name == "default"]
+    if not found:
+        raise ParameterError(f"{NODE_NAME}: parameter 'controller' = {p['controller']!r} needs the delta_control "
+                             "package (entry point group 'delta.control_loops'), which is not installed")
+    factory = found[0].load()
+    return factory({"robot": p["robot"], "controller": p["controller"], "model_error": p["controller_model_error"],
+                    "actuation": p["actuation"], "rate_hz": p["rate_hz"],
+                    "initial_position_rad": list(p["initial_position_rad"]),
+                    "setpoint_timeout_s": p["setpoint_timeout_s"]})
+
+
 _LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
 
 
@@ -182,6 +223,12 @@ class PlantNode(Node):
         robot = load_robot(p["robot"]).with_payload(p["payload_kg"])
         self.kin = DeltaKinematics.from_robot(robot)
         self.serial = p["backend"] == "serial"
+        self.loop: Any = load_control_loop(p) if p["controller"] else None
+        if p["realtime_priority"] and p["time_mode"] == "realtime":
+            from delta_sim.realtime import set_realtime_priority
+
+            # before the backend starts its threads: they inherit the policy
+            self.get_logger().info(f"scheduling: {set_realtime_priority(p['realtime_priority'])}")
         self.plant: Any = make_backend(self, p, robot)
         try:
             self.sample: JointSample = self.plant.reset(np.asarray(p["initial_position_rad"]))
@@ -194,6 +241,7 @@ class PlantNode(Node):
         self.k = 0
         self.max_steps = p["max_steps"]
         self.rejected_commands = 0
+        self.rejected_setpoints = 0
         self.stale_commands = 0
         self.fault: str | None = None
         self.holding = False
@@ -204,14 +252,22 @@ class PlantNode(Node):
         self.last_publish_wall = time.monotonic()
         self.last_step_wall: float | None = None
         self.paused = bool(p["start_paused"])
+        self.sample_stamp_ns = 0
+        self.loop_command: np.ndarray | None = None
+        self.loop_hold_reason = ""
 
         self.pub_state = self.create_publisher(JointState, ifc.JOINT_STATES, ifc.CONTROL_QOS)
         self.pub_ee = self.create_publisher(PointStamped, ifc.EE_POSITION, ifc.CONTROL_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, 10)
         self.pub_clock = self.create_publisher(Clock, ifc.CLOCK, ifc.CONTROL_QOS) if self.lockstep else None
         topic = ifc.JOINT_COMMAND if p["actuation"] == "torque" else ifc.MOTOR_COMMAND
-        self.create_subscription(JointState, topic, self._on_command,
-                                 ifc.CONTROL_QOS if self.lockstep else ifc.LATEST_QOS)
+        if self.loop is None:
+            self.create_subscription(JointState, topic, self._on_command,
+                                     ifc.CONTROL_QOS if self.lockstep else ifc.LATEST_QOS)
+            self.pub_cmd = None
+        else:  # the loop is closed here: set-points in, the applied commands out (for recorders)
+            self.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, self._on_setpoint, ifc.CONTROL_QOS)
+            self.pub_cmd = self.create_publisher(JointState, topic, ifc.CONTROL_QOS)
         self._health_key: tuple[int, str] = (0, "running")
         if self.lockstep:
             self.create_timer(min(p["resend_period_s"], 0.05), self._lockstep_watchdog)
@@ -226,9 +282,11 @@ class PlantNode(Node):
         self.create_timer(p["diagnostics_period_s"], self._publish_diagnostics)
         self.create_service(Trigger, ifc.PLANT_START, self._on_start)
         where = f"serial drivers on {p['serial_port']}" if self.serial else "simulated plant"
+        how = (f"controller {p['controller']} in the loop, set-points on {ifc.JOINT_SETPOINT}" if self.loop is not None
+               else f"command topic {topic}")
         self.get_logger().info(
             f"plant up: robot {robot.name}, {where}, {p['actuation']} mode, {p['time_mode']}, "
-            f"{p['rate_hz']:g} Hz, command topic {topic}")
+            f"{p['rate_hz']:g} Hz, {how}")
         self._publish_state()
 
     # ----- time and state --------------------------------------------------------------------
@@ -245,6 +303,7 @@ class PlantNode(Node):
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=time_msg(t_ns)))
         self.pub_state.publish(joint_state_msg(t_ns, s.position_rad, s.velocity_rad_s, s.effort_nm))
+        self.sample_stamp_ns = t_ns
         ee = self.kin.forward(s.position_rad, strict=False)
         if np.isfinite(ee).all():
             self.pub_ee.publish(point_stamped_msg(t_ns, ee, ifc.BASE_FRAME))
@@ -269,6 +328,50 @@ class PlantNode(Node):
                                    throttle_duration_sec=1.0)
             return None
         return t_ns, effort
+
+    # ----- the in-loop controller ------------------------------------------------------------
+    def _on_setpoint(self, msg: JointTrajectory) -> None:
+        try:
+            t_ns, offsets, q, qd, qdd = joint_setpoint_arrays(msg)
+        except InputError as exc:
+            self.rejected_setpoints += 1
+            self.get_logger().warn(f"rejected set-point #{self.rejected_setpoints}: {exc}", throttle_duration_sec=1.0)
+            return
+        self.loop.add_setpoint(t_ns, offsets, q, qd, qdd, time.monotonic())
+
+    def _loop_step(self, t_ns: int, sample: JointSample, now: float) -> np.ndarray | None:
+        """The in-loop controller's command after the sample stamped ``t_ns``, published as applied
+        (the previous one if no control period ended with this sample); ``None`` if it refused
+        (the plant then holds with its hold law)."""
+        try:
+            out = self.loop.command(t_ns, sample, now)
+        except DeltaError as exc:
+            if self.fault is None and not self.holding:
+                self.get_logger().error(f"in-loop controller refused the sample at t = {t_ns * 1e-9:.3f} s: {exc}")
+            self.loop_command = None
+            return None
+        if out is None:
+            return self.loop_command
+        if out.reason != self.loop_hold_reason:
+            if out.reason.startswith("set-points"):
+                self.get_logger().warn(f"{out.reason}: holding {np.round(self.loop.hold_ref.position, 4).tolist()} rad")
+            elif not out.reason and self.loop_hold_reason:
+                self.get_logger().info("set-points are streaming")
+            self.loop_hold_reason = out.reason
+            self._publish_diagnostics()
+        cmd = np.asarray(out.command.value, dtype=np.float64)
+        self.loop_command, self.last_command, self.last_command_wall = cmd, cmd, now
+        self.holding = False
+        if self.pub_cmd is not None:
+            self.pub_cmd.publish(joint_state_msg(t_ns, effort=cmd))
+        return cmd
+
+    def _loop_values(self) -> list[tuple[str, object]]:
+        if self.loop is None or self.loop.buffer.newest is None:
+            return []
+        lead_ms = (self.loop.buffer.newest.t - self.sample_stamp_ns * 1e-9) * 1e3
+        return [("setpoint_lead_ms", f"{lead_ms:.1f}"), ("setpoint_hold", self.loop_hold_reason or "no"),
+                ("controller_resets", self.loop.resets)]
 
     # ----- callbacks -------------------------------------------------------------------------
     def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -346,7 +449,12 @@ class PlantNode(Node):
         if self.fault is not None or dt <= 0.0:
             return
         s = self.sample
-        fresh = self.last_command is not None and now - self.last_command_wall <= self.params["command_timeout_s"]
+        if self.loop is not None:  # the command computed for the last published sample, held since
+            if self.loop_command is None:
+                self._loop_step(self.sample_stamp_ns, s, now)
+            fresh = self.loop_command is not None
+        else:
+            fresh = self.last_command is not None and now - self.last_command_wall <= self.params["command_timeout_s"]
         if fresh and self.last_command is not None:
             command = self.last_command
         else:
@@ -360,6 +468,8 @@ class PlantNode(Node):
         if self._step(command, min(dt, 0.2)):
             self.k += 1
             self._publish_state()
+            if self.loop is not None:  # answer the new sample at once: held until the next tick
+                self._loop_step(self.sample_stamp_ns, self.sample, time.monotonic())
 
     # ----- serial backend ------------------------------------------------------------------------
     def _serial_step(self, command: np.ndarray, now: float) -> None:
@@ -382,10 +492,16 @@ class PlantNode(Node):
             return
         now = time.monotonic()
         ros_now = self.get_clock().now().nanoseconds
+        command: np.ndarray | None = None
         for t_recv, s in samples:  # every sample, so a fixed-rate controller sees them evenly spaced
             self.sample = s
             self.k += 1
             self._publish_state(ros_now - round((now - t_recv) * 1e9))  # stamped when it arrived
+            if self.loop is not None:
+                command = self._loop_step(self.sample_stamp_ns, s, now)
+        if command is not None:
+            self._serial_step(command, now)  # the newest sample's command goes out at once
+            return
         s = samples[-1][1]
         fresh = self.last_command is not None and now - self.last_command_wall <= self.params["command_timeout_s"]
         if fresh:
@@ -433,6 +549,8 @@ class PlantNode(Node):
             level, message = DiagnosticStatus.ERROR, f"fault: {self.fault}"
         elif self.silent_reported:
             level, message = DiagnosticStatus.WARN, "controller silent: holding"
+        elif self.loop_hold_reason.startswith("set-points"):
+            level, message = DiagnosticStatus.WARN, f"{self.loop_hold_reason}: holding"
         elif self.sample.hit_limit:
             level, message = DiagnosticStatus.WARN, "joint in a hard stop"
         else:
@@ -444,6 +562,9 @@ class PlantNode(Node):
             ("step", self.k), ("sim_time_s", f"{self.t_ns * 1e-9:.6f}"), ("holding", self.holding),
             ("saturated", self.sample.saturated), ("hard_stop_hits", getattr(self.plant, "hard_stop_hits", 0)),
             ("rejected_commands", self.rejected_commands), ("stale_commands", self.stale_commands),
+            ("controller", self.params["controller"] or "controller node"),
+            *self._loop_values(),
+            ("rejected_setpoints", self.rejected_setpoints),
             *health.values)))
 
 

@@ -1,0 +1,191 @@
+"""A joint controller closed inside a backend's own loop (no DDS hop between measurement and command).
+
+Over DDS, a controller in its own process answers a joint state 5-10 ms after it was measured on
+the project's 2-core machines (two hops between Python processes, p99 ~25 ms), and misses some
+states altogether; at 250 Hz that delay is most of the phase margin of a stiff loop. Like
+``ros2_control``'s controller manager, :class:`ControlLoop` instead runs the control law in the
+process that owns the joints -- the plant node, or the hardware bridge on the serial drivers --
+stepping it once per joint sample the moment that sample exists; only the set-points travel over
+DDS, and they are sent ahead of time and looked up by stamp (:class:`SetpointBuffer`), so their
+delay does not matter.
+
+The plant node finds :func:`make_control_loop` through the ``delta.control_loops`` entry point
+(the ``pluginlib`` pattern: ``delta_sim`` does not depend on ``delta_control``).
+
+ROS-free: set-points come in as arrays (the node converts the message).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from delta_control.controllers.base import Command, Controller
+from delta_control.reference import ReferenceSample, SetpointBuffer
+from delta_description import load_robot
+from delta_description.errors import ParameterError
+
+
+def build_controller(p: dict[str, Any], dt: float) -> tuple[Controller, Any]:
+    """The controller (and its scenario setup) for controller-node parameters ``p``, exactly as
+    ``delta run`` builds it (:func:`delta_control.scenarios.make_controller`).
+
+    ``p`` needs ``robot``, ``model_error``, ``controller``, ``actuation``, ``scenario``,
+    ``scenario_short``, ``initial_position_rad`` and ``pid_preset`` (see the controller node).
+    """
+    from delta_control.scenarios import SCENARIOS, ScenarioSetup, make_controller
+    from delta_control.trajectory import StepJointReference
+    from delta_kinematics import DeltaKinematics
+
+    robot = load_robot(p["robot"])
+    model_robot = robot.with_mass_error(p["model_error"]) if p["model_error"] else robot
+    if p["scenario"]:
+        if p["scenario"] not in SCENARIOS:
+            raise ParameterError(f"parameter 'scenario' = {p['scenario']!r} is not one of {sorted(SCENARIOS)}")
+        setup = SCENARIOS[p["scenario"]].build(robot, DeltaKinematics.from_robot(robot), p["scenario_short"])
+    else:
+        q0 = np.asarray(p["initial_position_rad"], dtype=np.float64)
+        setup = ScenarioSetup(StepJointReference(q0, q0, 0.0, 1.0), q0, (0.0, 0.0), mode=p["actuation"],
+                              pid_preset=p["pid_preset"])
+    return make_controller(p["controller"], model_robot, dt, p["actuation"], setup), setup
+
+
+def preview_steps_needed(controller: Controller) -> int:
+    """How many future samples the controller wants with each reference (the MPC's horizon; 0 else)."""
+    from delta_control.controllers.mpc import MPCController
+
+    inner = getattr(controller, "inner", controller)
+    return int(inner.preview_steps_needed) if isinstance(inner, MPCController) else 0
+
+
+@dataclass(frozen=True)
+class LoopStatus:
+    """What :meth:`ControlLoop.command` did: the command, and whether it held or fell back."""
+
+    command: Command
+    holding: bool
+    #: "" or why the hold started ("no set-point yet", "set-points silent for 0.50 s").
+    reason: str
+
+
+class ControlLoop:
+    """A controller + its set-point stream, stepped once per joint sample (see the module docstring).
+
+    Args:
+        controller: the control law (stepped with a fixed ``dt``: call :meth:`command` once per
+            sample of a fixed-rate stream, as the drivers' status frames are).
+        initial_position_rad: (3,) joint angles held until the first set-point, rad.
+        setpoint_timeout_s: wall time without a new set-point after which the loop holds the last
+            set-point's position (zero velocity), s.
+        gap_reset_s: a gap between two samples longer than this (a stalled machine, a lost
+            status stream) resets the controller before the next step, s (default: 10 periods,
+            at least 20 ms). Its filters and observer assume evenly spaced samples; after a gap
+            their state is stale (an observer fed "commands" the drivers never applied winds up).
+    """
+
+    def __init__(self, controller: Controller, initial_position_rad: Any, setpoint_timeout_s: float,
+                 gap_reset_s: float | None = None) -> None:
+        if not setpoint_timeout_s > 0.0:
+            raise ParameterError(f"setpoint_timeout_s must be > 0 s, got {setpoint_timeout_s!r}")
+        self.controller = controller
+        self.controller.reset()
+        self.preview_steps = preview_steps_needed(controller)
+        self.buffer = SetpointBuffer()
+        self.setpoint_timeout_s = float(setpoint_timeout_s)
+        self.hold_ref = ReferenceSample.hold(initial_position_rad)
+        self.last_setpoint_wall_s: float | None = None
+        self.gap_reset_s = max(0.02, 10.0 * controller.dt) if gap_reset_s is None else float(gap_reset_s)
+        self._prev: tuple[float, np.ndarray] | None = None  # (device time s, angles) of the last sample
+        self._next_grid = 0.0
+        self.steps = 0
+        self.fallbacks = 0
+        self.resets = 0
+
+    def add_setpoint(self, t_ns: int, offsets_ns: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
+                     wall_s: float) -> None:
+        """One streamed set-point message: stamp (ns), point offsets (ns, first 0) and (P, 3) samples
+        (:meth:`SetpointBuffer.add_segment`)."""
+        self.buffer.add_segment(t_ns, offsets_ns, q, qd, qdd, self.preview_steps)
+        self.last_setpoint_wall_s = wall_s
+
+    def reference(self, t_ns: int, wall_s: float) -> tuple[ReferenceSample, str]:
+        """The reference for a sample stamped ``t_ns`` and why it is a hold ("" if it is not)."""
+        if self.last_setpoint_wall_s is None:
+            return self.hold_ref, "no set-point yet"
+        silent_s = wall_s - self.last_setpoint_wall_s
+        if silent_s > self.setpoint_timeout_s:
+            newest = self.buffer.newest
+            if newest is not None:
+                self.hold_ref = ReferenceSample.hold(newest.position)
+                self.buffer = SetpointBuffer()
+            return self.hold_ref, f"set-points silent for {silent_s:.2f} s"
+        ref = self.buffer.at(t_ns)
+        if ref is None:  # cannot happen once a set-point came, unless it was dropped as silent
+            return self.hold_ref, "no set-point"
+        self.buffer.prune_before(t_ns)
+        return ref, ""
+
+    def command(self, t_ns: int, sample: Any, wall_s: float) -> LoopStatus | None:
+        """Step the controller for a joint sample; ``None`` if no control period ended with it.
+
+        ``sample`` is a ``delta_sim.JointSample`` whose ``time_s`` is the time the reading was
+        taken on the device's clock (the drivers' timestamp, the plant's integrated time);
+        ``t_ns`` is its ROS stamp (ns) and ``wall_s`` the wall time now (s). The controllers are
+        discretized for a fixed period ``dt`` while a real-time stream is not evenly spaced (the
+        emulated drivers, the simulated plant on a busy machine): the loop resamples the measured
+        angles onto the grid ``t0 + k dt`` of the device clock by linear interpolation between the
+        two readings around each grid time, and steps the controller once per grid time passed,
+        at the stamp that grid time has on the ROS clock. A gap longer than ``gap_reset_s``
+        restarts the grid and resets the controller.
+
+        Raises:
+            DeltaError: the controller refused the step (e.g. a NaN measurement); the caller holds.
+        """
+        from delta_sim.backend import JointSample
+
+        t_dev = float(sample.time_s)
+        q = np.asarray(sample.position_rad, dtype=np.float64)
+        dt = self.controller.dt
+        if self._prev is None or t_dev - self._prev[0] > self.gap_reset_s or t_dev < self._prev[0]:
+            if self._prev is not None:
+                self.controller.reset()
+                self.resets += 1
+            self._prev = (t_dev, q)
+            self._next_grid = t_dev
+        t_prev, q_prev = self._prev
+        out: LoopStatus | None = None
+        while self._next_grid <= t_dev + 1e-12:
+            tg = self._next_grid
+            w = 0.0 if t_dev <= t_prev else (tg - t_prev) / (t_dev - t_prev)
+            qg = q_prev + min(max(w, 0.0), 1.0) * (q - q_prev)
+            stamp = t_ns - round((t_dev - tg) * 1e9)
+            ref, reason = self.reference(stamp, wall_s)
+            grid_sample = JointSample(tg, qg, np.asarray(sample.velocity_rad_s), np.asarray(sample.effort_nm))
+            cmd = self.controller.step(tg, grid_sample, ref)
+            self.steps += 1
+            if cmd.fallback:
+                self.fallbacks += 1
+            out = LoopStatus(cmd, bool(reason), reason)
+            self._next_grid = tg + dt
+        self._prev = (t_dev, q)
+        return out
+
+
+def make_control_loop(p: dict[str, Any]) -> ControlLoop:
+    """The ``delta.control_loops`` entry point: a :class:`ControlLoop` for plant-node parameters.
+
+    ``p`` holds ``robot``, ``controller``, ``model_error``, ``actuation``, ``rate_hz``,
+    ``initial_position_rad`` and ``setpoint_timeout_s``; the rest comes from the controller
+    node's shipped defaults.
+    """
+    from delta_description.ros.params import load_defaults
+
+    full = {**load_defaults("delta_control", "controller_node"), "scenario": "", "scenario_short": False, **p}
+    dt = round(1e9 / float(full["rate_hz"])) * 1e-9
+    controller, _ = build_controller(full, dt)
+    return ControlLoop(controller, full["initial_position_rad"], float(full["setpoint_timeout_s"]))
+
+
+__all__ = ["ControlLoop", "LoopStatus", "build_controller", "make_control_loop", "preview_steps_needed"]

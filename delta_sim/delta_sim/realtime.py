@@ -1,0 +1,35 @@
+"""Real-time scheduling for the threads that close a control loop (the hardware bridge, the
+in-loop controller, the emulated driver firmware).
+
+On a shared machine the loop's process competes with planners, recorders and clients; a burst
+of their work (planning a move, a client starting up) delays the loop by tens of ms exactly when
+a move starts. ``SCHED_FIFO`` lets the loop's threads preempt them. Linux allows it to root or
+with ``CAP_SYS_NICE`` (or an ``rtprio`` limit); the kernel's RT throttling (95 % by default) keeps
+a runaway loop from locking the machine. Where it is not allowed the thread runs as before and
+the caller logs why.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+def set_realtime_priority(priority: int) -> str:
+    """Run the *calling thread* (and the threads it starts from now on) under ``SCHED_FIFO`` at
+    ``priority`` (1..99; 0 = leave the scheduling alone). Returns what happened, for the log."""
+    if priority <= 0:
+        return "normal scheduling"
+    if not 1 <= priority <= 99:
+        from delta_description.errors import ParameterError
+
+        raise ParameterError(f"real-time priority must be 0 (off) or 1..99, got {priority}")
+    if not hasattr(os, "sched_setscheduler"):
+        return f"SCHED_FIFO {priority} not available on this OS: normal scheduling"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        return f"SCHED_FIFO {priority} refused ({exc.strerror or exc}): normal scheduling"
+    return f"SCHED_FIFO priority {priority}"
+
+
+__all__ = ["set_realtime_priority"]
