@@ -38,14 +38,14 @@ from delta_sim.hardware.emulator import DriverEmulator
 BIN = Path(sys.executable).parent
 pytestmark = pytest.mark.system
 #: Tracking tolerance of the 0.5 Hz, 100 mm circle over the emulated hardware (delta hw
-#: defaults: computed torque in the bridge's loop, motor actuation, 250 Hz), approach included.
-#: Measured on the project VM: RMS 1.7-2.9 mm, median ~1 mm, max 7.5-17 mm (the approach); a
-#: stall of the whole VM (up to 350 ms seen, the drivers' watchdog trips and the stack recovers)
-#: during the circle gave RMS 15-20 mm, max ~70 mm. So the median carries the precision claim and
-#: RMS/max only bound the stall case (standing still at the centre would give 100 mm everywhere).
-CIRCLE_MEDIAN_MM = 3.0
-CIRCLE_RMS_MM = 40.0
-CIRCLE_MAX_MM = 130.0
+#: defaults: computed torque in the bridge's loop, motor actuation, 250 Hz, moves >= 0.6 s),
+#: approach included. Measured on the project VM: median 0.14-0.16 mm, RMS 0.19-0.28 mm, max
+#: 1.3-2.3 mm. A stall of the whole VM (up to 350 ms seen: the drivers' watchdog trips, the stack
+#: recovers) during the circle costs tens of mm for a moment, so the median carries the precision
+#: claim and RMS/max are bounds that survive one stall (standing still would give 100 mm).
+CIRCLE_MEDIAN_MM = 1.0
+CIRCLE_RMS_MM = 20.0
+CIRCLE_MAX_MM = 100.0
 
 
 class Proc:

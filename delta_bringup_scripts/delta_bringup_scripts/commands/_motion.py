@@ -165,24 +165,30 @@ class MotionClient:
         and the number of samples compared."""
         w = self.watch
         common = sorted(t for t in w.ee.keys() & w.desired.keys() if t > since_ns)
-        if common:  # lockstep: measured and desired share the stamps t_k
+        n_ee = sum(1 for t in w.ee if t > since_ns)
+        if common and len(common) >= n_ee // 2:  # lockstep: measured and desired share the stamps t_k
             e = np.linalg.norm(np.stack([w.ee[t] - w.desired[t] for t in common]), axis=1)
             return _stats(e)
-        # realtime: the plant stamps its own ticks; compare with the nearest set-point within half
-        # a set-point period
+        # realtime: the plant stamps its own ticks; compare with the set-point interpolated linearly
+        # at each measurement's stamp between the two ticks around it (both present, one period apart)
         ds = np.array(sorted(t for t in w.desired if t > since_ns), dtype=np.int64)
         es = np.array(sorted(t for t in w.ee if t > since_ns), dtype=np.int64)
         if ds.size < 2 or es.size == 0:
             return math.nan, math.nan, math.nan, 0
-        half = int(np.median(np.diff(ds))) // 2
-        idx = np.clip(np.searchsorted(ds, es), 1, ds.size - 1)
-        nearest = np.where(es - ds[idx - 1] <= ds[idx] - es, ds[idx - 1], ds[idx])
-        keep = np.abs(nearest - es) <= half
-        if not keep.any():
+        period = int(np.median(np.diff(ds)))
+        hi = np.searchsorted(ds, es)
+        ok = (hi > 0) & (hi < ds.size)
+        es, hi = es[ok], hi[ok]
+        lo = hi - 1
+        ok = (ds[hi] - ds[lo]) <= period + period // 2
+        es, lo, hi = es[ok], lo[ok], hi[ok]
+        if es.size == 0:
             return math.nan, math.nan, math.nan, 0
-        e = np.linalg.norm(np.stack([w.ee[int(a)] - w.desired[int(b)] for a, b in zip(es[keep], nearest[keep],
-                                                                                     strict=True)]), axis=1)
-        return _stats(e)
+        d = np.stack([w.desired[int(t)] for t in ds])
+        f = ((es - ds[lo]) / (ds[hi] - ds[lo]))[:, None]
+        desired = d[lo] + f * (d[hi] - d[lo])
+        measured = np.stack([w.ee[int(t)] for t in es])
+        return _stats(np.linalg.norm(measured - desired, axis=1))
 
 
 def _stats(e: np.ndarray) -> tuple[float, float, float, int]:

@@ -56,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime-priority", type=int, default=40, metavar="N",
                         help="run the bridge's loop under SCHED_FIFO at N when the OS allows (root or CAP_SYS_NICE); "
                              "0 = normal scheduling (default 40)")
+    parser.add_argument("--min-move", type=float, default=0.6, metavar="S",
+                        help="shortest automatically timed move, s (default 0.6: on the emulated drivers 0.3 s "
+                             "moves overshoot by up to 0.13 rad, 0.6 s ones within ~1 mm; docs/serial_protocol.md)")
     parser.add_argument("--controller-node", action="store_true",
                         help="run the controller as its own node, closing the loop over DDS (default: the bridge "
                              "runs it on every status frame)")
@@ -86,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     sim_args = argparse.Namespace(
         controller=args.controller, mode="realtime", robot=args.robot, rate=args.rate, actuation=args.actuation,
         scenario="", short=False, payload=0.0, model_error=0.0, single_process=False,
-        controller_node=args.controller_node,
+        controller_node=args.controller_node, min_move_s=args.min_move,
         connect_timeout=args.connect_timeout, record=args.record, backend="serial",
         plant_extra=tuple(plant_parameters(args).items()))
     print(f"delta hw: plant node -> serial drivers on {args.port} ({args.baud} baud, {args.rate:g} Hz); "

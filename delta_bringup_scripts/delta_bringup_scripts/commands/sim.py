@@ -64,7 +64,8 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
                        # hardware cannot pause: its bag starts once the recorder hears every topic
                        start_paused=getattr(args, "record", None) is not None
                        and getattr(args, "backend", "sim") == "sim",
-                       controller_in_loop=args.mode == "realtime" and not args.controller_node and not args.scenario)
+                       controller_in_loop=args.mode == "realtime" and not args.controller_node and not args.scenario,
+                       min_move_s=getattr(args, "min_move_s", None))
 
 
 def run(args: argparse.Namespace) -> int:

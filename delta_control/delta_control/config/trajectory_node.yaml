@@ -15,6 +15,7 @@ trajectory_node:
     pick_position: [-0.1525, 0.0, -0.75]
     pick_cycles: 1
     speed_fraction: 0.5
+    min_move_s: 0.3
     check_torque: true
     lead_s: 0.2
     chunk_steps: 10

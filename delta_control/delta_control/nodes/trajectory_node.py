@@ -79,6 +79,7 @@ PARAMS = [
     ParamSpec("pick_cycles", int, "there-and-back cycles of the 'pick-place' motion", min=1, max=10000),
     ParamSpec("speed_fraction", float, "automatic goal timing: fraction of the Cartesian speed limit",
               min=0.01, max=1.0),
+    ParamSpec("min_move_s", float, "shortest automatically timed move (goals, approaches), s", min=0.05, max=60.0),
     ParamSpec("check_torque", bool, "refuse motions whose inverse-dynamics torque exceeds the limit"),
     ParamSpec("lead_s", float, "realtime: send each set-point this long before its stamp, s (the controller "
               "looks it up by the joint state's stamp, so DDS delay does not lag the reference)", min=0.0, max=1.0),
@@ -120,7 +121,7 @@ class TrajectoryNode(Node):
                 circle_center=tuple(p["circle_center"]), pick_position=tuple(p["pick_position"]),
                 circle_radius_m=p["circle_radius_m"], circle_frequency_hz=p["circle_frequency_hz"],
                 circle_cycles=p["circle_cycles"], circle_ramp_s=p["circle_ramp_s"], pick_cycles=p["pick_cycles"],
-                speed_fraction=p["speed_fraction"])
+                speed_fraction=p["speed_fraction"], min_move_s=p["min_move_s"])
             start = self.kin.forward(np.asarray(p["initial_position_rad"]))
             self.sequencer = MotionSequencer(self.robot, self.kin, self.dt, settings, start, dynamics)
         self.last_published_k = -1

@@ -497,11 +497,11 @@ class SerialDriverBackend(JointBackend):
             self._tx_seq = (self._tx_seq + 1) & 0xFFFF
             seq = self._tx_seq
             frame = P.encode_frame(msg, seq)
-        try:
-            ser.write(frame)
-        except (OSError, serial.SerialException, TypeError, AttributeError) as exc:  # Type/Attr: closed meanwhile
-            self._lost(str(exc))
-            raise DeltaError(f"write to {self.config.port} failed: {exc}") from None
+            try:  # under the lock: the executor and the reader thread (in-loop control) both send
+                ser.write(frame)
+            except (OSError, serial.SerialException, TypeError, AttributeError) as exc:  # closed meanwhile
+                self._lost(str(exc))
+                raise DeltaError(f"write to {self.config.port} failed: {exc}") from None
         return seq
 
     def _enable(self, clear: bool) -> None:

@@ -41,7 +41,9 @@ from __future__ import annotations
 import math
 import re
 import sys
+import threading
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -254,6 +256,9 @@ class PlantNode(Node):
         self.paused = bool(p["start_paused"])
         self.sample_stamp_ns = 0
         self.loop_command: np.ndarray | None = None
+        self.loop_lock = threading.Lock()
+        #: serial + in-loop: (stamp, sample, command, hold reason, error) per STATUS, for the executor
+        self.loop_out: deque[tuple[int, JointSample, np.ndarray | None, str | None, str]] = deque(maxlen=1000)
         self.loop_hold_reason = ""
 
         self.pub_state = self.create_publisher(JointState, ifc.JOINT_STATES, ifc.CONTROL_QOS)
@@ -275,7 +280,7 @@ class PlantNode(Node):
             sys.setswitchinterval(0.0005)  # the serial reader thread hands the GIL back quickly
             self._wake = self.create_guard_condition(self._serial_tick)
             bridge: Any = self.plant
-            bridge.on_sample = self._wake.trigger
+            bridge.on_sample = self._serial_control if self.loop is not None else self._wake.trigger
             self.create_timer(0.05, self._serial_watch)
         else:
             self.create_timer(1.0 / p["rate_hz"], self._realtime_tick)
@@ -337,34 +342,68 @@ class PlantNode(Node):
             self.rejected_setpoints += 1
             self.get_logger().warn(f"rejected set-point #{self.rejected_setpoints}: {exc}", throttle_duration_sec=1.0)
             return
-        self.loop.add_setpoint(t_ns, offsets, q, qd, qdd, time.monotonic())
+        with self.loop_lock:
+            self.loop.add_setpoint(t_ns, offsets, q, qd, qdd, time.monotonic())
 
-    def _loop_step(self, t_ns: int, sample: JointSample, now: float) -> np.ndarray | None:
-        """The in-loop controller's command after the sample stamped ``t_ns``, published as applied
-        (the previous one if no control period ended with this sample); ``None`` if it refused
-        (the plant then holds with its hold law)."""
-        try:
-            out = self.loop.command(t_ns, sample, now)
-        except DeltaError as exc:
+    def _loop_compute(self, t_ns: int, sample: JointSample, now: float) -> tuple[np.ndarray | None, str | None, str]:
+        """Step the in-loop controller for the sample stamped ``t_ns`` (any thread: no ROS calls).
+
+        Returns (command, hold reason or ``None`` if no control period ended with this sample,
+        error text or ""); the command is the previous one when no period ended, ``None`` if the
+        controller refused (the plant then holds with its hold law).
+        """
+        with self.loop_lock:
+            try:
+                out = self.loop.command(t_ns, sample, now)
+            except DeltaError as exc:
+                self.loop_command = None
+                return None, None, str(exc)
+            if out is None:
+                return self.loop_command, None, ""
+            cmd = np.asarray(out.command.value, dtype=np.float64)
+            self.loop_command, self.last_command, self.last_command_wall = cmd, cmd, now
+            return cmd, out.reason, ""
+
+    def _loop_report(self, t_ns: int, cmd: np.ndarray | None, reason: str | None, error: str) -> None:
+        """Executor side of a loop step: log changes, publish the applied command."""
+        if error:
             if self.fault is None and not self.holding:
-                self.get_logger().error(f"in-loop controller refused the sample at t = {t_ns * 1e-9:.3f} s: {exc}")
-            self.loop_command = None
-            return None
-        if out is None:
-            return self.loop_command
-        if out.reason != self.loop_hold_reason:
-            if out.reason.startswith("set-points"):
-                self.get_logger().warn(f"{out.reason}: holding {np.round(self.loop.hold_ref.position, 4).tolist()} rad")
-            elif not out.reason and self.loop_hold_reason:
+                self.get_logger().error(f"in-loop controller refused the sample at t = {t_ns * 1e-9:.3f} s: {error}")
+            return
+        if reason is None or cmd is None:
+            return
+        if reason != self.loop_hold_reason:
+            if reason.startswith("set-points"):
+                self.get_logger().warn(f"{reason}: holding {np.round(self.loop.hold_ref.position, 4).tolist()} rad")
+            elif not reason and self.loop_hold_reason:
                 self.get_logger().info("set-points are streaming")
-            self.loop_hold_reason = out.reason
+            self.loop_hold_reason = reason
             self._publish_diagnostics()
-        cmd = np.asarray(out.command.value, dtype=np.float64)
-        self.loop_command, self.last_command, self.last_command_wall = cmd, cmd, now
         self.holding = False
         if self.pub_cmd is not None:
             self.pub_cmd.publish(joint_state_msg(t_ns, effort=cmd))
+
+    def _loop_step(self, t_ns: int, sample: JointSample, now: float) -> np.ndarray | None:
+        """Compute and report in the executor thread (the simulated plant's realtime tick)."""
+        cmd, reason, error = self._loop_compute(t_ns, sample, now)
+        self._loop_report(t_ns, cmd, reason, error)
         return cmd
+
+    def _serial_control(self) -> None:
+        """Serial reader thread, right after each STATUS: with the in-loop controller, compute and
+        send the command at once (no executor hop between reading and command), then wake the
+        executor, which publishes the sample and the command."""
+        s = self.plant.read()
+        now = time.monotonic()
+        stamp = self.get_clock().now().nanoseconds
+        cmd, reason, error = self._loop_compute(stamp, s, now)
+        if cmd is not None and self.fault is None:
+            try:
+                self.plant.step(cmd, self.dt_ns * 1e-9)
+            except DeltaError as exc:
+                error = error or f"command not sent: {exc}"
+        self.loop_out.append((stamp, s, cmd, reason, error))
+        self._wake.trigger()
 
     def _loop_values(self) -> list[tuple[str, object]]:
         if self.loop is None or self.loop.buffer.newest is None:
@@ -488,20 +527,28 @@ class PlantNode(Node):
     def _serial_tick(self) -> None:
         """A new STATUS from the drivers: publish it; hold if the controller is silent."""
         samples = self.plant.drain()
+        if self.loop is not None:  # the reader thread already answered each sample
+            published = False
+            while self.loop_out:
+                stamp, s, cmd, reason, error = self.loop_out.popleft()
+                self.sample = s
+                self.k += 1
+                self._publish_state(stamp)
+                self._loop_report(stamp, cmd, reason, error)
+                published = True
+            if published and self.loop_command is None and self.fault is None:
+                now = time.monotonic()
+                self._enter_hold(self.sample.position_rad, now)
+                self._serial_step(self._hold_command(), now)
+            return
         if not samples:
             return
         now = time.monotonic()
         ros_now = self.get_clock().now().nanoseconds
-        command: np.ndarray | None = None
         for t_recv, s in samples:  # every sample, so a fixed-rate controller sees them evenly spaced
             self.sample = s
             self.k += 1
             self._publish_state(ros_now - round((now - t_recv) * 1e9))  # stamped when it arrived
-            if self.loop is not None:
-                command = self._loop_step(self.sample_stamp_ns, s, now)
-        if command is not None:
-            self._serial_step(command, now)  # the newest sample's command goes out at once
-            return
         s = samples[-1][1]
         fresh = self.last_command is not None and now - self.last_command_wall <= self.params["command_timeout_s"]
         if fresh:
