@@ -13,11 +13,9 @@ from __future__ import annotations
 import math
 import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -30,6 +28,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from delta_bringup_scripts.cli_process import DeltaProcess
 from delta_description import load_robot
 from delta_description.ros import interfaces as ifc
 from delta_sim.hardware import protocol as P
@@ -48,43 +47,6 @@ CIRCLE_RMS_MM = 20.0
 CIRCLE_MAX_MM = 100.0
 
 
-class Proc:
-    """A CLI process with its output collected line by line."""
-
-    def __init__(self, env: dict[str, str], *args: str) -> None:
-        self.proc = subprocess.Popen([str(BIN / "delta"), *args], env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip())
-
-    def wait_for(self, pattern: str, timeout_s: float) -> re.Match[str]:
-        end = time.monotonic() + timeout_s
-        rx = re.compile(pattern)
-        while time.monotonic() < end:
-            for line in list(self.lines):
-                m = rx.search(line)
-                if m:
-                    return m
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"{pattern!r} not seen in output:\n" + "\n".join(self.lines[-40:]))
-
-    def stop(self, sig: int = signal.SIGINT) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            return self.proc.wait(timeout=30)
-        finally:
-            self._reader.join(timeout=5)
-
-
 def _delta(env: dict[str, str], *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([str(BIN / "delta"), *args], env=env, capture_output=True, text=True, timeout=timeout,
                           check=False)
@@ -92,13 +54,13 @@ def _delta(env: dict[str, str], *args: str, timeout: float = 120.0) -> subproces
 
 def test_new_user_session_target_and_circle(ros_env: dict[str, str]) -> None:
     link = os.path.join(tempfile.gettempdir(), f"ttyDELTA-test-{os.getpid()}")
-    emu = Proc(ros_env, "driver-emulator", "--link", link)
-    hw: Proc | None = None
+    emu = DeltaProcess(["driver-emulator", "--link", link], ros_env)
+    hw: DeltaProcess | None = None
     try:
-        device = emu.wait_for(r"driver boards on (\S+)", 30.0).group(1)
+        device = emu.expect(r"driver boards on (\S+)", 30.0).group(1)
         assert device == link
-        hw = Proc(ros_env, "hw", "--port", device)
-        hw.wait_for("Ctrl-C to stop", 120.0)
+        hw = DeltaProcess(["hw", "--port", device], ros_env)
+        hw.expect("Ctrl-C to stop", 120.0)
         out = _delta(ros_env, "target", "0.05", "0.05", "-0.7", "--timeout", "60")
         assert out.returncode == 0, out.stdout + out.stderr + "\n".join(hw.lines[-30:])
         err_mm = float(re.search(r"final error ([0-9.]+) mm", out.stdout).group(1))  # type: ignore[union-attr]
@@ -113,7 +75,7 @@ def test_new_user_session_target_and_circle(ros_env: dict[str, str]) -> None:
         assert not any(("driver fault" in x or "mismatch" in x) for x in hw.lines), "\n".join(hw.lines)
         assert hw.stop() == 0
         hw = None
-        emu.wait_for(r"state DISABLED", 10.0)  # a clean shutdown disables (brakes) the drivers
+        emu.expect(r"state DISABLED", 10.0)  # a clean shutdown disables (brakes) the drivers
     finally:
         if hw is not None:
             hw.stop()
@@ -160,12 +122,12 @@ class DiagProbe:
 
 
 @pytest.fixture
-def stack(ros_env: dict[str, str]) -> Iterator[tuple[DriverEmulator, Proc, DiagProbe]]:
+def stack(ros_env: dict[str, str]) -> Iterator[tuple[DriverEmulator, DeltaProcess, DiagProbe]]:
     emu = DriverEmulator(load_robot("thesis_delta")).start()
     probe = DiagProbe()
-    hw = Proc(ros_env, "hw", "--port", emu.device)
+    hw = DeltaProcess(["hw", "--port", emu.device], ros_env)
     try:
-        hw.wait_for("Ctrl-C to stop", 120.0)
+        hw.expect("Ctrl-C to stop", 120.0)
         assert probe.spin_until(lambda: len(probe.states) > 50, 30.0)
         yield emu, hw, probe
     finally:
@@ -175,7 +137,7 @@ def stack(ros_env: dict[str, str]) -> Iterator[tuple[DriverEmulator, Proc, DiagP
         assert code == 0, "\n".join(hw.lines[-30:])
 
 
-def test_faults_over_the_stack_are_reported_and_safe(stack: tuple[DriverEmulator, Proc, DiagProbe]) -> None:
+def test_faults_over_the_stack_are_reported_and_safe(stack: tuple[DriverEmulator, DeltaProcess, DiagProbe]) -> None:
     emu, hw, probe = stack
     start = emu.true_theta()
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -38,6 +38,7 @@ from delta_bringup_scripts.bringup import (
     wait_connected,
     write_params_file,
 )
+from delta_bringup_scripts.cli_process import DeltaProcess
 from delta_bringup_scripts.supervisor import Supervisor
 from delta_control.scenarios import run_scenario
 from delta_description.ros import interfaces as ifc
@@ -110,49 +111,6 @@ def probe(ros_env: dict[str, str]) -> Iterator[Probe]:
     p.close()
 
 
-class SimProcess:
-    """``delta sim`` as a user runs it, with its output collected line by line."""
-
-    def __init__(self, env: dict[str, str], *args: str) -> None:
-        self.proc = subprocess.Popen([str(BIN / "delta"), "sim", *args], env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip())
-
-    def wait_for(self, text: str, timeout_s: float) -> str:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            for line in self.lines:
-                if text in line:
-                    return line
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"'{text}' not seen in delta sim output:\n" + "\n".join(self.lines[-40:]))
-
-    def pids(self) -> dict[str, int]:
-        out = {}
-        for line in self.lines:
-            parts = line.split()
-            if len(parts) == 3 and parts[1] == "pid" and parts[0].endswith("_node"):
-                out[parts[0]] = int(parts[2])
-        return out
-
-    def stop(self, sig: int = signal.SIGTERM) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            return self.proc.wait(timeout=30)
-        finally:
-            self._reader.join(timeout=5)
-
-
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -189,9 +147,9 @@ def test_lockstep_over_dds_equals_in_process_run(ros_env: dict[str, str], probe:
 
 
 def test_sim_target_refusal_crash_and_shutdown(ros_env: dict[str, str], probe: Probe) -> None:
-    sim = SimProcess(ros_env)
+    sim = DeltaProcess(["sim"], ros_env)
     try:
-        sim.wait_for("Ctrl-C to stop", 90.0)
+        sim.expect("Ctrl-C to stop", 90.0)
         pids = sim.pids()
         assert set(pids) == {s.name for s in SUITE}
 
@@ -226,8 +184,8 @@ def test_sim_target_refusal_crash_and_shutdown(ros_env: dict[str, str], probe: P
 
         # A crashed controller is noticed; the plant holds (simulated time stops).
         os.kill(pids["controller_node"], signal.SIGKILL)
-        sim.wait_for("controller silent", 10.0)
-        sim.wait_for("controller_node (pid", 10.0)
+        sim.expect("controller silent", 10.0)
+        sim.expect(re.escape("controller_node (pid"), 10.0)
         assert _alive(pids["plant_node"]) and _alive(pids["trajectory_node"])
     finally:
         code = sim.stop(signal.SIGTERM)
@@ -238,15 +196,39 @@ def test_sim_target_refusal_crash_and_shutdown(ros_env: dict[str, str], probe: P
 
 
 def test_single_process_suite_reaches_a_target(ros_env: dict[str, str]) -> None:
-    sim = SimProcess(ros_env, "--single-process", "--controller", "pdg")
+    sim = DeltaProcess(["sim", "--single-process", "--controller", "pdg"], ros_env)
     try:
-        sim.wait_for("in one process", 60.0)
+        sim.expect("in one process", 60.0)
         out = _delta(ros_env, "target", "-0.05", "0.03", "-0.72", "--timeout", "90")
         assert out.returncode == 0, out.stdout + out.stderr
         assert "arrived" in out.stdout
     finally:
         code = sim.stop(signal.SIGINT)
     assert code == 0
+
+
+def test_realtime_suite_closes_the_loop_in_the_plant(ros_env: dict[str, str]) -> None:
+    """``delta sim --mode realtime``: no controller node; the plant runs the controller on its wall
+    clock with set-points looked up by stamp. Measured: target 0.01-0.05 mm, circle RMS ~0.08 mm,
+    median ~0.04 mm (over DDS to the controller node it was ~60 mm before set-points were sent ahead)."""
+    sim = DeltaProcess(["sim", "--mode", "realtime"], ros_env)
+    try:
+        sim.expect("Ctrl-C to stop", 90.0)
+        assert "controller ctc in the plant loop" in "\n".join(sim.lines)
+        assert set(sim.pids()) == {"plant_node", "ik_node", "trajectory_node"}
+        out = _delta(ros_env, "target", "0.05", "0.05", "-0.7", "--timeout", "60")
+        assert out.returncode == 0, out.stdout + out.stderr + sim.tail()
+        err_mm = float(re.search(r"final error ([0-9.]+) mm", out.stdout).group(1))  # type: ignore[union-attr]
+        assert err_mm < 0.5
+        out = _delta(ros_env, "circle", "--timeout", "60")
+        m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
+        assert out.returncode == 0 and m is not None, out.stdout + out.stderr
+        n, rms, med = int(m.group(1)), float(m.group(2)), float(m.group(3))
+        # bounds with room for a VM stall (the median carries the precision)
+        assert n > 1000 and med < 0.5 and rms < 10.0, out.stdout
+    finally:
+        code = sim.stop(signal.SIGINT)
+    assert code == 0, sim.tail()
 
 
 def test_crashed_plant_is_reported_by_the_controller(ros_env: dict[str, str], probe: Probe) -> None:

@@ -75,42 +75,29 @@ def kinematics_demo(args: argparse.Namespace, plot_path: Path) -> None:
 
 def simulation_demo(args: argparse.Namespace, out: Path) -> int:
     """Part 2 and 3, through the real commands (each a process, as in two terminals)."""
-    import signal
     import subprocess
-    import sys
-    import threading
     import time
 
+    from delta_bringup_scripts.cli_process import DeltaProcess, delta_executable
     from delta_bringup_scripts.ros_env import allocate_domain_id, ros_environment
 
-    delta = str(Path(sys.executable).with_name("delta"))
+    delta = delta_executable()
     runs = out / "runs"
     robot_args = [] if args.robot is None else ["--robot", args.robot]
     with allocate_domain_id() as lease:  # a domain of its own: never drives someone else's robot
         env = ros_environment(domain_id=lease.domain_id)
         print(f"\n$ delta sim --controller {args.controller} --record {runs}   (ROS_DOMAIN_ID={lease.domain_id})",
               flush=True)
-        sim = subprocess.Popen([delta, "sim", "--controller", args.controller, "--record", str(runs), *robot_args],
-                               env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        lines: list[str] = []
-        ready = threading.Event()
 
-        def pump() -> None:
-            if sim.stdout is None:
-                return
-            for line in sim.stdout:
-                lines.append(line.rstrip())
-                if line.startswith(("delta sim", "  ")):
-                    print("  | " + line.rstrip(), flush=True)
-                if "Ctrl-C to stop" in line:
-                    ready.set()
+        def show(line: str) -> None:
+            if line.startswith(("delta sim", "  ")):
+                print("  | " + line, flush=True)
 
-        reader = threading.Thread(target=pump, daemon=True)
-        reader.start()
+        sim = DeltaProcess(["sim", "--controller", args.controller, "--record", str(runs), *robot_args], env, show)
         code = 0
         try:
-            if not ready.wait(120.0):
-                print("delta demo: the simulated robot did not come up:\n" + "\n".join(lines[-30:]))
+            if sim.wait_for("Ctrl-C to stop", 120.0) is None:
+                print("delta demo: the simulated robot did not come up:\n" + sim.tail(30))
                 return 1
             steps = [["target", *[str(c) for c in p]] for p in DEMO_TARGETS] + [["circle"], ["home"]]
             for step in steps:
@@ -124,13 +111,7 @@ def simulation_demo(args: argparse.Namespace, out: Path) -> int:
                 code = code or res.returncode
         finally:
             print("\n$ Ctrl-C (SIGINT to delta sim)", flush=True)
-            if sim.poll() is None:
-                sim.send_signal(signal.SIGINT)
-            try:
-                sim.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                sim.kill()
-            reader.join(timeout=5)
+            sim.stop(timeout_s=60.0)
     bags = sorted(p for p in runs.glob("delta_*") if p.is_dir())
     if not bags:
         print("delta demo: no bag was written")
