@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -207,11 +208,11 @@ def test_single_process_suite_reaches_a_target(ros_env: dict[str, str]) -> None:
     assert code == 0
 
 
-def test_realtime_suite_closes_the_loop_in_the_plant(ros_env: dict[str, str]) -> None:
+def test_realtime_suite_closes_the_loop_in_the_plant(ros_env: dict[str, str], tmp_path: Path) -> None:
     """``delta sim --mode realtime``: no controller node; the plant runs the controller on its wall
     clock with set-points looked up by stamp. Measured: target 0.01-0.05 mm, circle RMS ~0.08 mm,
     median ~0.04 mm (over DDS to the controller node it was ~60 mm before set-points were sent ahead)."""
-    sim = DeltaProcess(["sim", "--mode", "realtime"], ros_env)
+    sim = DeltaProcess(["sim", "--mode", "realtime", "--record", str(tmp_path)], ros_env)
     try:
         sim.expect("Ctrl-C to stop", 90.0)
         assert "controller ctc in the plant loop" in "\n".join(sim.lines)
@@ -229,6 +230,12 @@ def test_realtime_suite_closes_the_loop_in_the_plant(ros_env: dict[str, str]) ->
     finally:
         code = sim.stop(signal.SIGINT)
     assert code == 0, sim.tail()
+    # the real-time bag analyses like a lockstep one: set-points interpolated at the plant's stamps
+    bag = next(tmp_path.glob("delta_*"))
+    out = _delta(ros_env, "analyze", str(bag), "--json", str(tmp_path / "a.json"))
+    assert out.returncode == 0, out.stdout + out.stderr
+    metrics = json.loads((tmp_path / "a.json").read_text())["metrics"]
+    assert metrics["rms_error_m"] < max(2e-3 * rms, 5e-4), (metrics["rms_error_m"], rms)
 
 
 def test_crashed_plant_is_reported_by_the_controller(ros_env: dict[str, str], probe: Probe) -> None:

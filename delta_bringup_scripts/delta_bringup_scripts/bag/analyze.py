@@ -19,6 +19,11 @@ Quantities the bag cannot hold are left out: MPC solve times, solver iterations 
 counts (controller internals, not published). ``saturated_fraction`` is reconstructed as the
 share of periods with a command within 1e-6 of its limit (the controllers clip to the limit).
 
+Real-time bags (``delta sim --mode realtime``, ``delta hw``): the plant stamps its own readings and
+the set-points are sent ahead in chunks, so no set-point shares a stamp with a joint state; each
+answered joint state then gets the set-point interpolated at its stamp from every point of every
+set-point message (:func:`setpoint_timeline`), and likewise the Cartesian set-point.
+
 Timing (wall clock, from the recorder's receive times): per topic message count, duplicates,
 achieved rate and receive-period percentiles; the loop's real-time factor (simulated time per
 wall second); latencies at equal stamps: joint set-point received -> command received, and
@@ -115,6 +120,61 @@ _EXTRACT = {JOINT_STATES: _js_value, JOINT_COMMAND: _js_value, MOTOR_COMMAND: _j
             JOINT_SETPOINT: _jt_value, CARTESIAN_SETPOINT: _cart_value, EE_POSITION: _ee_value}
 
 
+def _jt_points(m: Any) -> list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+    idx = _joint_order(list(m.joint_names))
+    t0 = _stamp(m.header)
+    return [(t0 + int(p.time_from_start.sec) * NS + int(p.time_from_start.nanosec),
+             (np.asarray(p.positions, dtype=np.float64)[idx], np.asarray(p.velocities, dtype=np.float64)[idx],
+              np.asarray(p.accelerations, dtype=np.float64)[idx])) for p in m.points]
+
+
+def _cart_points(m: Any) -> list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+    t0 = _stamp(m.header)
+    out = []
+    for p in m.points:
+        tr, v, a = p.transforms[0].translation, p.velocities[0].linear, p.accelerations[0].linear
+        out.append((t0 + int(p.time_from_start.sec) * NS + int(p.time_from_start.nanosec),
+                    (np.array([tr.x, tr.y, tr.z]), np.array([v.x, v.y, v.z]), np.array([a.x, a.y, a.z]))))
+    return out
+
+
+def setpoint_timeline(bag: Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every point of every set-point message of ``topic`` at its own time (stamp +
+    ``time_from_start``), a later message's point replacing an earlier one for the same time (a
+    preview point is replaced by the sample it previews): times (N,) ns and (N, 3) position,
+    velocity, acceleration. Real-time runs send chunks of samples per message."""
+    fn = _jt_points if topic == JOINT_SETPOINT else _cart_points
+    pts: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for msg in bag.messages:
+        if msg.topic == topic:
+            pts.update(fn(bag.decode(msg)))
+    times = np.array(sorted(pts), dtype=np.int64)
+    if times.size == 0:
+        z = np.zeros((0, 3))
+        return times, z, z, z
+    vals = [pts[int(t)] for t in times]
+    return times, *(np.stack([v[i] for v in vals]) for i in range(3))  # type: ignore[return-value]
+
+
+def interpolate_at(times: np.ndarray, values: np.ndarray, at: np.ndarray, max_gap_ns: int) -> np.ndarray:
+    """``values`` (N, 3) sampled at ``times`` (N,) linearly interpolated at ``at`` (M,); NaN where
+    ``at`` is outside them or its two neighbours are more than ``max_gap_ns`` apart."""
+    out = np.full((at.size, 3), math.nan)
+    if times.size < 2:
+        return out
+    hi = np.searchsorted(times, at)
+    ok = (hi > 0) & (hi < times.size)
+    hi_ok = hi[ok]
+    lo = hi_ok - 1
+    span = times[hi_ok] - times[lo]
+    good = span <= max_gap_ns
+    f = ((at[ok] - times[lo]) / np.maximum(span, 1))[:, None]
+    res = values[lo] + f * (values[hi_ok] - values[lo])
+    res[~good] = math.nan
+    out[ok] = res
+    return out
+
+
 def streams(bag: Bag) -> dict[str, Stream]:
     """The control topics of ``bag`` keyed by stamp (see the module docstring)."""
     out: dict[str, Stream] = {t: Stream() for t in _EXTRACT}
@@ -174,6 +234,11 @@ def bag_log(bag: Bag, *, output_limit: float | None = None, steps: int | None = 
     cmd_topic = JOINT_COMMAND if st[JOINT_COMMAND].values else MOTOR_COMMAND
     js, sp, cmd = st[JOINT_STATES].values, st[JOINT_SETPOINT].values, st[cmd_topic].values
     stamps = sorted(set(js) & set(sp) & set(cmd))
+    answered = sorted(set(js) & set(cmd))
+    if answered and len(stamps) < len(answered) // 2:
+        # real time: the plant stamps its own readings; the set-points (sent ahead, in chunks) are
+        # interpolated at each reading's stamp
+        stamps = _realtime_rows(bag, st, answered)
     if not stamps:
         counts = {t: len(st[t].values) for t in (JOINT_STATES, JOINT_SETPOINT, cmd_topic)}
         raise InputError(f"the bag has no stamp with a joint state, a joint set-point and a command "
@@ -204,6 +269,25 @@ def bag_log(bag: Bag, *, output_limit: float | None = None, steps: int | None = 
     log = RunLog(t, ref, q, qd, q.copy(), x, u, effort, sat, np.zeros(n, dtype=bool), np.full(n, math.nan),
                  np.full(n, -1.0), np.full(n, math.nan), kind, dt_ns * 1e-9)
     return BagLog(log, t_ns, st, cmd_topic, missing, cart_ok)
+
+
+def _realtime_rows(bag: Bag, st: dict[str, Stream], answered: list[int]) -> list[int]:
+    """Fill the joint and Cartesian set-point streams at the stamps of the answered joint states
+    (interpolated from every set-point point); returns the stamps that have a set-point."""
+    at = np.asarray(answered, dtype=np.int64)
+    rows: list[int] = []
+    for topic in (JOINT_SETPOINT, CARTESIAN_SETPOINT):
+        times, p, v, a = setpoint_timeline(bag, topic)
+        if times.size < 2:
+            continue
+        gap = int(1.5 * np.median(np.diff(times)))
+        ip, iv, ia = (interpolate_at(times, x, at, gap) for x in (p, v, a))
+        ok = np.isfinite(ip).all(axis=1)
+        values = {int(t): (ip[i], iv[i], ia[i]) for i, t in enumerate(at) if ok[i]}
+        st[topic].values.update(values)
+        if topic == JOINT_SETPOINT:
+            rows = sorted(values)
+    return rows
 
 
 def measured_view(log: Any, kinematics: Any) -> Any:
@@ -248,8 +332,9 @@ def timing(bag: Bag, st: dict[str, Stream], stamps: np.ndarray, command_topic: s
         sim = (common[-1] - common[0]) * 1e-9
         out["loop_rate_hz"] = float((len(common) - 1) / wall) if wall > 0 else None
         out["real_time_factor"] = float(sim / wall) if wall > 0 else None
+    # (real time: the set-points at these stamps were interpolated, not received: no such latency)
     out["latency_setpoint_to_command_ms"] = _stats_ms(
-        np.array([cmd.received_ns[s] - sp.received_ns[s] for s in common], dtype=np.int64))
+        np.array([cmd.received_ns[s] - sp.received_ns[s] for s in common if s in sp.received_ns], dtype=np.int64))
     out["latency_state_to_command_ms"] = _stats_ms(
         np.array([cmd.received_ns[s] - js.received_ns[s] for s in common], dtype=np.int64))
     return out
