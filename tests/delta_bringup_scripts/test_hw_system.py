@@ -28,6 +28,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from delta_bringup_scripts.bag.reader import read_bag
 from delta_bringup_scripts.cli_process import DeltaProcess
 from delta_description import load_robot
 from delta_description.ros import interfaces as ifc
@@ -52,19 +53,19 @@ def _delta(env: dict[str, str], *args: str, timeout: float = 120.0) -> subproces
                           check=False)
 
 
-def test_new_user_session_target_and_circle(ros_env: dict[str, str]) -> None:
+def test_new_user_session_target_and_circle(ros_env: dict[str, str], tmp_path: Path) -> None:
     link = os.path.join(tempfile.gettempdir(), f"ttyDELTA-test-{os.getpid()}")
     emu = DeltaProcess(["driver-emulator", "--link", link], ros_env)
     hw: DeltaProcess | None = None
     try:
         device = emu.expect(r"driver boards on (\S+)", 30.0).group(1)
         assert device == link
-        hw = DeltaProcess(["hw", "--port", device], ros_env)
+        hw = DeltaProcess(["hw", "--port", device, "--record", str(tmp_path)], ros_env)
         hw.expect("Ctrl-C to stop", 120.0)
         out = _delta(ros_env, "target", "0.05", "0.05", "-0.7", "--timeout", "60")
         assert out.returncode == 0, out.stdout + out.stderr + "\n".join(hw.lines[-30:])
         err_mm = float(re.search(r"final error ([0-9.]+) mm", out.stdout).group(1))  # type: ignore[union-attr]
-        assert err_mm < 1.0
+        assert err_mm < 0.5  # settled (0.3 s inside the 1 mm tolerance); measured 0.02-0.1 mm
         out = _delta(ros_env, "circle", "--timeout", "60")
         assert out.returncode == 0, out.stdout + out.stderr
         m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
@@ -81,6 +82,11 @@ def test_new_user_session_target_and_circle(ros_env: dict[str, str]) -> None:
             hw.stop()
         assert emu.stop() == 0
     assert not os.path.exists(link)
+    # the session was recorded: the bridge's readings and the commands it applied
+    bag = read_bag(next(tmp_path.glob("delta_*")))
+    assert bag.info.complete
+    assert bag.info.topics["/delta/joint_states"].count > 2000
+    assert bag.info.topics["/delta/motor_command"].count > 2000
 
 
 class DiagProbe:
