@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from delta_control._validation import FloatArray
 from delta_control.runner import RunLog
+from delta_description.validation import FloatArray
 
 
 @dataclass(frozen=True)

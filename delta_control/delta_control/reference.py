@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from delta_control._validation import FloatArray, as_vector3, positive
 from delta_control.trajectory.base import TrajectorySamples
 from delta_description.errors import InputError
+from delta_description.validation import FloatArray, as_vector3, positive
 
 
 def _empty() -> FloatArray:

@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from delta_control._validation import FloatArray
 from delta_control.controllers.base import Controller
 from delta_control.reference import ReferenceTable
 from delta_control.trajectory.base import TrajectorySamples
+from delta_description.validation import FloatArray
 
 if TYPE_CHECKING:
     from delta_kinematics import DeltaKinematics

@@ -39,7 +39,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from delta_control._validation import FloatArray
 from delta_control.controllers.base import Controller
 from delta_control.controllers.ctc import ComputedTorqueController
 from delta_control.controllers.model import ControllerModel
@@ -57,6 +56,7 @@ from delta_control.trajectory.feasibility import FeasibilityReport, plan
 from delta_control.trajectory.joint import PulseTrainJointReference, StepJointReference
 from delta_description import Robot
 from delta_description.errors import ParameterError
+from delta_description.validation import FloatArray
 
 ControllerName = Literal["pid", "pdg", "ctc", "mpc"]
 CONTROLLERS: tuple[str, ...] = ("pid", "pdg", "ctc", "mpc")

@@ -30,12 +30,12 @@ from typing import Any
 
 import numpy as np
 
-from delta_control._validation import FloatArray
 from delta_control.trajectory.base import Trajectory, TrajectorySamples
 from delta_control.trajectory.cartesian import CircleTrajectory, LinearMove, PickPlaceCycle
 from delta_control.trajectory.feasibility import plan
 from delta_description import Robot
 from delta_description.errors import DeltaError, InputError, LimitError, ParameterError
+from delta_description.validation import FloatArray, check_finite, check_positive
 from delta_kinematics import DeltaKinematics
 
 #: Quintic rest-to-rest move: peak speed = 15/8 distance / duration.
@@ -91,12 +91,17 @@ class MotionSettings:
     def __post_init__(self) -> None:
         for name in ("home_position", "circle_center", "pick_position"):
             v = getattr(self, name)
-            if len(v) != 3 or not all(math.isfinite(float(x)) for x in v):
-                raise ParameterError(f"{name} must be 3 finite numbers (m), got {v!r}")
-        if not 0.0 < self.speed_fraction <= 1.0:
+            if len(v) != 3:
+                raise ParameterError(f"{name} must be 3 numbers (m), got {v!r}")
+            object.__setattr__(self, name, tuple(check_finite(f"{name}[{i}]", x) for i, x in enumerate(v)))
+        for name in ("circle_radius_m", "circle_frequency_hz", "circle_cycles", "circle_ramp_s", "min_move_s"):
+            object.__setattr__(self, name, check_positive(name, getattr(self, name)))
+        if not 0.0 < check_finite("speed_fraction", self.speed_fraction) <= 1.0:
             raise ParameterError(f"speed_fraction must be in (0, 1], got {self.speed_fraction!r}")
-        if self.min_move_s <= 0.0 or self.max_queue < 1:
-            raise ParameterError("min_move_s must be > 0 and max_queue >= 1")
+        for name in ("pick_cycles", "max_queue"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ParameterError(f"{name} must be an integer >= 1, got {v!r}")
 
 
 class MotionSequencer:

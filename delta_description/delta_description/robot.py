@@ -35,6 +35,7 @@ from typing import Any
 import yaml
 
 from delta_description.errors import ParameterError
+from delta_description.validation import check_finite, check_non_negative, check_positive
 
 #: Lengths above this many metres are almost certainly given in millimetres.
 MAX_PLAUSIBLE_LENGTH_M = 5.0
@@ -46,30 +47,8 @@ PACKAGED_ROBOTS: tuple[str, ...] = ("thesis_delta", "compact_delta")
 DEFAULT_ROBOT = "thesis_delta"
 
 
-def _check_finite(where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{where} must be a number, got {value!r} ({type(value).__name__})")
-    if not math.isfinite(value):
-        raise ParameterError(f"{where} must be finite, got {value!r}")
-    return float(value)
-
-
-def _check_positive(where: str, value: Any) -> float:
-    v = _check_finite(where, value)
-    if v <= 0.0:
-        raise ParameterError(f"{where} must be > 0, got {v!r}")
-    return v
-
-
-def _check_non_negative(where: str, value: Any) -> float:
-    v = _check_finite(where, value)
-    if v < 0.0:
-        raise ParameterError(f"{where} must be >= 0, got {v!r}")
-    return v
-
-
 def _check_length(where: str, value: Any, *, allow_zero: bool = False) -> float:
-    v = _check_non_negative(where, value) if allow_zero else _check_positive(where, value)
+    v = check_non_negative(where, value) if allow_zero else check_positive(where, value)
     if v > MAX_PLAUSIBLE_LENGTH_M:
         raise ParameterError(
             f"{where} = {v!r} m is larger than {MAX_PLAUSIBLE_LENGTH_M} m; lengths are in metres "
@@ -79,7 +58,7 @@ def _check_length(where: str, value: Any, *, allow_zero: bool = False) -> float:
 
 
 def _check_mass(where: str, value: Any, *, allow_zero: bool = False) -> float:
-    v = _check_non_negative(where, value) if allow_zero else _check_positive(where, value)
+    v = check_non_negative(where, value) if allow_zero else check_positive(where, value)
     if v > MAX_PLAUSIBLE_MASS_KG:
         raise ParameterError(
             f"{where} = {v!r} kg is larger than {MAX_PLAUSIBLE_MASS_KG} kg; masses are in "
@@ -129,7 +108,7 @@ class Geometry:
         if isinstance(off, (str, bytes)) or not hasattr(off, "__len__") or len(off) != 3:
             raise ParameterError(f"{p}.tool_offset must be a list of 3 numbers (x, y, z) in metres, "
                                  f"got {off!r}")
-        checked = tuple(_check_finite(f"{p}.tool_offset[{i}]", v) for i, v in enumerate(off))
+        checked = tuple(check_finite(f"{p}.tool_offset[{i}]", v) for i, v in enumerate(off))
         for i, v in enumerate(checked):
             if abs(v) > MAX_PLAUSIBLE_LENGTH_M:
                 raise ParameterError(f"{p}.tool_offset[{i}] = {v!r} m is implausibly large; "
@@ -177,7 +156,7 @@ class Inertia:
                                allow_zero=True))
         if self.upper_arm_inertia_about_shoulder is not None:
             _set(self, "upper_arm_inertia_about_shoulder",
-                 _check_positive(f"{p}.upper_arm_inertia_about_shoulder",
+                 check_positive(f"{p}.upper_arm_inertia_about_shoulder",
                                  self.upper_arm_inertia_about_shoulder))
 
 
@@ -222,7 +201,7 @@ class Actuator:
         for f in fields(self):
             if f.name == "encoder_counts_per_rev":
                 continue
-            _set(self, f.name, _check_positive(f"{p}.{f.name}", getattr(self, f.name)))
+            _set(self, f.name, check_positive(f"{p}.{f.name}", getattr(self, f.name)))
         cpr = self.encoder_counts_per_rev
         if isinstance(cpr, bool) or not isinstance(cpr, int) or cpr <= 0:
             raise ParameterError(f"{p}.encoder_counts_per_rev must be a positive integer, got {cpr!r}")
@@ -269,9 +248,9 @@ class Limits:
         p = "limits"
         for name in ("torque_limit_nm", "joint_speed_max_rad_s", "joint_acceleration_max_rad_s2",
                      "cartesian_speed_max_m_s"):
-            _set(self, name, _check_positive(f"{p}.{name}", getattr(self, name)))
-        lo = _check_finite(f"{p}.joint_min_rad", self.joint_min_rad)
-        hi = _check_finite(f"{p}.joint_max_rad", self.joint_max_rad)
+            _set(self, name, check_positive(f"{p}.{name}", getattr(self, name)))
+        lo = check_finite(f"{p}.joint_min_rad", self.joint_min_rad)
+        hi = check_finite(f"{p}.joint_max_rad", self.joint_max_rad)
         for name, v in (("joint_min_rad", lo), ("joint_max_rad", hi)):
             if not -math.pi < v < math.pi:
                 raise ParameterError(f"{p}.{name} = {v!r} rad is outside (-pi, pi); angles are in "
@@ -280,7 +259,7 @@ class Limits:
             raise ParameterError(f"{p}.joint_min_rad = {lo!r} must be below {p}.joint_max_rad = {hi!r}")
         _set(self, "joint_min_rad", lo)
         _set(self, "joint_max_rad", hi)
-        mic = _check_non_negative(f"{p}.min_inverse_condition", self.min_inverse_condition)
+        mic = check_non_negative(f"{p}.min_inverse_condition", self.min_inverse_condition)
         if mic >= 1.0:
             raise ParameterError(f"{p}.min_inverse_condition must be in [0, 1), got {mic!r}")
         _set(self, "min_inverse_condition", mic)
@@ -304,10 +283,10 @@ class Friction:
     def __post_init__(self) -> None:
         p = "friction"
         _set(self, "viscous_nm_s_per_rad",
-             _check_non_negative(f"{p}.viscous_nm_s_per_rad", self.viscous_nm_s_per_rad))
-        _set(self, "coulomb_nm", _check_non_negative(f"{p}.coulomb_nm", self.coulomb_nm))
+             check_non_negative(f"{p}.viscous_nm_s_per_rad", self.viscous_nm_s_per_rad))
+        _set(self, "coulomb_nm", check_non_negative(f"{p}.coulomb_nm", self.coulomb_nm))
         _set(self, "coulomb_smoothing_rad_s",
-             _check_positive(f"{p}.coulomb_smoothing_rad_s", self.coulomb_smoothing_rad_s))
+             check_positive(f"{p}.coulomb_smoothing_rad_s", self.coulomb_smoothing_rad_s))
 
 
 @dataclass(frozen=True)
@@ -336,7 +315,7 @@ class Robot:
             if not isinstance(getattr(self, name), cls):
                 raise ParameterError(f"{name} must be a {cls.__name__}, got "
                                      f"{type(getattr(self, name)).__name__}")
-        _set(self, "gravity_m_s2", _check_non_negative("gravity_m_s2", self.gravity_m_s2))
+        _set(self, "gravity_m_s2", check_non_negative("gravity_m_s2", self.gravity_m_s2))
         self._check_workspace_exists()
 
     def _check_workspace_exists(self) -> None:
@@ -394,7 +373,7 @@ class Robot:
 
         Used to give a controller a deliberately wrong model (``fraction=0.2``: 20 % heavy).
         """
-        s = 1.0 + _check_finite("mass error fraction", fraction)
+        s = 1.0 + check_finite("mass error fraction", fraction)
         if s <= 0.0:
             raise ParameterError(f"mass error fraction must be > -1, got {fraction!r}")
         i = self.inertia

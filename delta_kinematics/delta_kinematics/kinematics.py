@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from delta_description import JOINT_NAMES, Geometry, Limits, Robot
 from delta_description.errors import InputError, LimitError, SingularityError, UnreachableError
-from delta_kinematics._arrays import BoolArray, FloatArray, as_batch, check_same_shape, scalar3
+from delta_description.validation import BoolArray, FloatArray, as_batch, check_same_shape, scalar3
 
 _S3 = math.sqrt(3.0) / 2.0
 #: Arm azimuths phi_i, rad (arm 1 on +x, counter-clockwise seen from above).

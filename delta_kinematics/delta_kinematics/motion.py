@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from delta_kinematics._arrays import FloatArray
+from delta_description.validation import FloatArray
 from delta_kinematics.kinematics import DeltaKinematics
 
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from delta_description import load_robot
 from delta_description.errors import InputError
-from delta_kinematics._arrays import BoolArray, FloatArray, as_batch
+from delta_description.validation import BoolArray, FloatArray, as_batch
 from delta_kinematics.kinematics import DeltaKinematics
 
 DEFAULT_SAMPLES = 200_000

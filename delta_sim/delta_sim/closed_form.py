@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from delta_description import Robot
 from delta_description.errors import UnreachableError
-from delta_sim._validate import joint_array
+from delta_description.validation import joint_array
 
 FloatArray = NDArray[np.float64]
 

@@ -29,8 +29,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from delta_description import Robot
+from delta_description.validation import joint_array
 from delta_sim._chain import ChainGeometry
-from delta_sim._validate import joint_array
 from delta_sim.pinocchio_model import build_pinocchio_model
 
 FloatArray = NDArray[np.float64]

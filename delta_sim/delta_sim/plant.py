@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from delta_description import Robot
 from delta_description.errors import ParameterError, SingularityError, UnreachableError
-from delta_sim._validate import joint_array, positive_time
+from delta_description.validation import joint_array, positive_time
 from delta_sim.backend import BACKEND_MODES, BackendMode, JointBackend, JointSample
 from delta_sim.dynamics import DeltaDynamics
 from delta_sim.motor import DCMotor

@@ -114,11 +114,13 @@ def run(args: argparse.Namespace) -> int:
             # answers a repeated clock by re-sending its first set-points): it is started once the
             # recorder hears every publisher, so the bag holds the run from its first period.
             from delta_bringup_scripts.bag.recorder_node import start_recorder, wait_recorder_matched
-            from delta_description.ros.interfaces import EE_POSITION
+            from delta_description.ros import interfaces as ifc
 
             bag_dir = start_recorder(sup, args.record, params_file)
             start_processes(sup, params_file, cfg.nodes)
-            wait_recorder_matched(sup, bag_dir, [*links, EE_POSITION], args.connect_timeout)
+            command = ifc.JOINT_COMMAND if actuation == "torque" else ifc.MOTOR_COMMAND
+            recorded = sorted({*links, ifc.EE_POSITION, ifc.JOINT_STATES, command})
+            wait_recorder_matched(sup, bag_dir, recorded, args.connect_timeout)
         else:
             start_processes(sup, params_file, cfg.nodes)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # our handlers stop the children

@@ -18,9 +18,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from delta_control._validation import BoolArray, FloatArray
 from delta_control.reference import ReferenceSample
 from delta_description.errors import InputError
+from delta_description.validation import BoolArray, FloatArray
 
 CommandKind = Literal["torque", "voltage"]
 

@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from delta_control._validation import FloatArray, non_negative, per_joint, positive
 from delta_control.controllers.base import Command, CommandKind, Controller, JointMeasurement, measured_position
 from delta_control.controllers.model import ControllerModel
 from delta_control.controllers.observer import ExtendedStateObserver
 from delta_control.reference import ReferenceSample
+from delta_description.validation import FloatArray, non_negative, per_joint, positive
 
 
 class ComputedTorqueController(Controller):

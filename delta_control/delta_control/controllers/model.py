@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from delta_control._validation import FloatArray
 from delta_description import Robot
+from delta_description.validation import FloatArray
 
 
 class ControllerModel:

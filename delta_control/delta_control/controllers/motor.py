@@ -30,11 +30,11 @@ import math
 
 import numpy as np
 
-from delta_control._validation import FloatArray
 from delta_control.controllers.base import Command, CommandKind, Controller, JointMeasurement, measured_position
 from delta_control.controllers.observer import ExtendedStateObserver
 from delta_control.reference import ReferenceSample
 from delta_description import Robot
+from delta_description.validation import FloatArray
 
 
 class TorqueToVoltage(Controller):

@@ -50,12 +50,12 @@ import osqp
 import scipy.linalg
 import scipy.sparse as sp
 
-from delta_control._validation import FloatArray, non_negative, per_joint, positive
 from delta_control.controllers.base import Command, CommandKind, Controller, JointMeasurement, measured_position
 from delta_control.controllers.model import ControllerModel
 from delta_control.controllers.observer import ExtendedStateObserver
 from delta_control.reference import ReferenceSample
 from delta_description.errors import ParameterError
+from delta_description.validation import FloatArray, non_negative, per_joint, positive
 
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
 

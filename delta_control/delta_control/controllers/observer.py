@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from delta_control._validation import FloatArray, positive
+from delta_description.validation import FloatArray, positive
 
 
 def observer_gain(bandwidth_rad_s: float, dt: float) -> FloatArray:

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from delta_control._validation import per_joint, positive
 from delta_control.controllers.base import Command, CommandKind, Controller, JointMeasurement, measured_position
 from delta_control.controllers.model import ControllerModel
 from delta_control.controllers.pid import PIDController, PIDGains
 from delta_control.reference import ReferenceSample
+from delta_description.validation import per_joint, positive
 
 
 class PDGravityController(Controller):

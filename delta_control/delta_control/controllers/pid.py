@@ -35,10 +35,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from delta_control._validation import FloatArray, per_joint, positive
 from delta_control.controllers.base import Command, CommandKind, Controller, JointMeasurement, measured_position
 from delta_control.reference import ReferenceSample
 from delta_description.errors import ParameterError
+from delta_description.validation import FloatArray, per_joint, positive
 
 AntiWindup = Literal["clamping", "back-calculation", "none"]
 

@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
-from delta_control._validation import FloatArray, as_times
 from delta_description.errors import InputError, UnreachableError
+from delta_description.validation import FloatArray, as_times
 
 if TYPE_CHECKING:
     from delta_kinematics import DeltaKinematics

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from delta_control._validation import FloatArray, as_times, as_vector3, non_negative, positive
 from delta_control.trajectory.base import Trajectory
 from delta_control.trajectory.timescaling import QuinticTimeScaling, TimeScaling
 from delta_description.errors import InputError, ParameterError
+from delta_description.validation import FloatArray, as_times, as_vector3, non_negative, positive
 
 
 @dataclass(frozen=True, eq=False)

@@ -24,10 +24,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from delta_control._validation import FloatArray, positive
 from delta_control.trajectory.base import Trajectory, TrajectorySamples, sample_trajectory
 from delta_description import JOINT_NAMES, Robot
 from delta_description.errors import LimitError, SingularityError
+from delta_description.validation import FloatArray, positive
 
 if TYPE_CHECKING:
     from delta_kinematics import DeltaKinematics

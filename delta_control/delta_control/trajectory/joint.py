@@ -23,10 +23,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from delta_control._validation import FloatArray, as_points, as_times, as_vector3, per_joint, positive
 from delta_control.trajectory.base import Trajectory
 from delta_control.trajectory.timescaling import TrapezoidalTimeScaling
 from delta_description.errors import InputError, ParameterError
+from delta_description.validation import FloatArray, as_points, as_times, as_vector3, per_joint, positive
 
 
 def cubic_coefficients(theta_0: Any, theta_f: Any, duration_s: float,

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from delta_control._validation import FloatArray, as_times, positive
+from delta_description.validation import FloatArray, as_times, positive
 
 
 class TimeScaling(ABC):
@@ -58,8 +58,8 @@ class TimeScaling(ABC):
         return float(np.max(np.abs(self.evaluate(np.linspace(0.0, self.duration, 2001))[2])))
 
 
-class CubicTimeScaling(TimeScaling):
-    """``s = 3 u^2 - 2 u^3``, ``u = t / T`` (rest to rest, acceleration steps at the ends)."""
+class _FixedDurationScaling(TimeScaling):
+    """A polynomial scaling in ``u = t / T`` fixed by its duration ``T`` alone."""
 
     def __init__(self, duration_s: float) -> None:
         self._t = positive(duration_s, "duration_s")
@@ -67,6 +67,10 @@ class CubicTimeScaling(TimeScaling):
     @property
     def duration(self) -> float:
         return self._t
+
+
+class CubicTimeScaling(_FixedDurationScaling):
+    """``s = 3 u^2 - 2 u^3``, ``u = t / T`` (rest to rest, acceleration steps at the ends)."""
 
     def _evaluate_inside(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         T = self._t
@@ -74,15 +78,8 @@ class CubicTimeScaling(TimeScaling):
         return 3 * u**2 - 2 * u**3, (6 * u - 6 * u**2) / T, (6 - 12 * u) / T**2
 
 
-class QuinticTimeScaling(TimeScaling):
+class QuinticTimeScaling(_FixedDurationScaling):
     """``s = 10 u^3 - 15 u^4 + 6 u^5`` (rest to rest, zero acceleration at the ends)."""
-
-    def __init__(self, duration_s: float) -> None:
-        self._t = positive(duration_s, "duration_s")
-
-    @property
-    def duration(self) -> float:
-        return self._t
 
     def _evaluate_inside(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         T = self._t

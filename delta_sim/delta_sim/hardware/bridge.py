@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from delta_description import Robot
 from delta_description.errors import DeltaError, ParameterError
-from delta_sim._validate import joint_array, positive_time
+from delta_description.validation import joint_array, positive_time
 from delta_sim.backend import BackendHealth, BackendMode, JointBackend, JointSample
 from delta_sim.dynamics import DeltaDynamics
 from delta_sim.hardware import protocol as P
