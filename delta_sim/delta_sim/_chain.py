@@ -104,17 +104,22 @@ class ChainGeometry:
             UnreachableError: the three forearms cannot close the loops at these angles.
         """
         (x1, y1, z1), (x2, y2, z2), (x3, y3, z3) = self.sphere_centres(t1, t2, t3)
+        return self._trilaterate((t1, t2, t3), x1, y1, z1, x2, y2, z2, x3, y3, z3)
+
+    def _trilaterate(self, t: tuple[float, float, float], x1: float, y1: float, z1: float, x2: float, y2: float,
+                     z2: float, x3: float, y3: float, z3: float) -> tuple[float, float, float]:
+        """The point at ``l_b`` from the three sphere centres S_i, below their plane (the platform)."""
         dx, dy, dz = x2 - x1, y2 - y1, z2 - z1
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
         if d < 1e-12:
-            raise UnreachableError(f"joint angles {(t1, t2, t3)} rad: two elbows coincide")
+            raise UnreachableError(f"joint angles {t} rad: two elbows coincide")
         exx, exy, exz = dx / d, dy / d, dz / d
         gx, gy, gz = x3 - x1, y3 - y1, z3 - z1
         i = exx * gx + exy * gy + exz * gz
         hx, hy, hz = gx - i * exx, gy - i * exy, gz - i * exz
         j = math.sqrt(hx * hx + hy * hy + hz * hz)
         if j < 1e-12:
-            raise UnreachableError(f"joint angles {(t1, t2, t3)} rad: the elbows are collinear")
+            raise UnreachableError(f"joint angles {t} rad: the elbows are collinear")
         eyx, eyy, eyz = hx / j, hy / j, hz / j
         ezx = exy * eyz - exz * eyy
         ezy = exz * eyx - exx * eyz
@@ -123,7 +128,7 @@ class ChainGeometry:
         y = (i * i + j * j) / (2.0 * j) - i * x / j
         zz = self.lb * self.lb - x * x - y * y
         if zz < 0.0:
-            self._unreachable((t1, t2, t3), zz)
+            self._unreachable(t, zz)
         z = math.sqrt(zz)
         if ezz > 0.0:  # take the solution below the plane of the sphere centres
             z = -z
@@ -157,31 +162,7 @@ class ChainGeometry:
         x1, y1, z1 = r1 * c1, r1 * s1, -la * st1
         x2, y2, z2 = r2 * c2, r2 * s2, -la * st2
         x3, y3, z3 = r3 * c3, r3 * s3, -la * st3
-        # trilateration of the sphere centres S_i (see platform_position)
-        dx, dy, dz = x2 - x1, y2 - y1, z2 - z1
-        d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        gx, gy, gz = x3 - x1, y3 - y1, z3 - z1
-        if d < 1e-12:
-            raise UnreachableError(f"joint angles {t} rad: two elbows coincide")
-        exx, exy, exz = dx / d, dy / d, dz / d
-        i = exx * gx + exy * gy + exz * gz
-        hx, hy, hz = gx - i * exx, gy - i * exy, gz - i * exz
-        j = math.sqrt(hx * hx + hy * hy + hz * hz)
-        if j < 1e-12:
-            raise UnreachableError(f"joint angles {t} rad: the elbows are collinear")
-        eyx, eyy, eyz = hx / j, hy / j, hz / j
-        ezx, ezy, ezz = exy * eyz - exz * eyy, exz * eyx - exx * eyz, exx * eyy - exy * eyx
-        xx = 0.5 * d
-        yy = (i * i + j * j) / (2.0 * j) - i * xx / j
-        zz = lb * lb - xx * xx - yy * yy
-        if zz < 0.0:
-            return self._unreachable(t, zz)
-        zq = math.sqrt(zz)
-        if ezz > 0.0:
-            zq = -zq
-        px = x1 + xx * exx + yy * eyx + zq * ezx
-        py = y1 + xx * exy + yy * eyy + zq * ezy
-        pz = z1 + xx * exz + yy * eyz + zq * ezz
+        px, py, pz = self._trilaterate(t, x1, y1, z1, x2, y2, z2, x3, y3, z3)
         # rows of A: w_i = p - S_i
         a11, a12, a13 = px - x1, py - y1, pz - z1
         a21, a22, a23 = px - x2, py - y2, pz - z2
