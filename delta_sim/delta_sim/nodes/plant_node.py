@@ -396,12 +396,16 @@ class PlantNode(Node):
         s = self.plant.read()
         now = time.monotonic()
         stamp = self.get_clock().now().nanoseconds
-        cmd, reason, error = self._loop_compute(stamp, s, now)
-        if cmd is not None and self.fault is None:
-            try:
-                self.plant.step(cmd, self.dt_ns * 1e-9)
-            except DeltaError as exc:
-                error = error or f"command not sent: {exc}"
+        try:
+            cmd, reason, error = self._loop_compute(stamp, s, now)
+            if cmd is not None and self.fault is None:
+                try:
+                    self.plant.step(cmd, self.dt_ns * 1e-9)
+                except DeltaError as exc:
+                    error = error or f"command not sent: {exc}"
+        except Exception as exc:  # the reader thread must survive: the executor reports it and holds
+            self.loop_command = None
+            cmd, reason, error = None, None, f"{type(exc).__name__}: {exc}"
         self.loop_out.append((stamp, s, cmd, reason, error))
         self._wake.trigger()
 
