@@ -65,8 +65,8 @@ class SuiteConfig:
     #: Close the loop inside the plant node (realtime only: no DDS hop between measurement and
     #: command, see delta_control.loop); False runs the controller node.
     controller_in_loop: bool = False
-    #: The trajectory node's shortest automatically timed move, s (None: its default).
-    min_move_s: float | None = None
+    #: Further trajectory-node parameters as (name, value) pairs (``delta hw``: gentler motion timing).
+    trajectory_extra: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         if self.controller_in_loop and self.time_mode != "realtime":
@@ -122,7 +122,7 @@ def suite_parameters(cfg: SuiteConfig) -> dict[str, dict[str, Any]]:
         CONTROLLER.name: ctrl,
         TRAJECTORY.name: {**common, "preview_steps": preview, "initial_position_rad": start_list,
                           "scenario": cfg.scenario, "scenario_short": cfg.scenario_short,
-                          **({} if cfg.min_move_s is None else {"min_move_s": float(cfg.min_move_s)})},
+                          **dict(cfg.trajectory_extra)},
     }
     if cfg.controller_in_loop:
         del out[CONTROLLER.name]

@@ -1,5 +1,5 @@
-"""The in-loop controller: set-points kept and looked up by stamp, resampling onto the control grid,
-holds, resets, and the entry point the plant node loads it through."""
+"""The in-loop controller: set-points kept and looked up by stamp, each reading stepped at once
+(lost ones interpolated), holds, resets, and the entry point the plant node loads it through."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from importlib.metadata import entry_points
 import numpy as np
 import pytest
 
-from delta_control.loop import ControlLoop, build_controller, make_control_loop
+from delta_control.loop import ControlLoop, make_control_loop
 from delta_control.reference import ReferenceSample, SetpointBuffer
 from delta_description.errors import InputError, ParameterError
 from delta_sim.backend import JointSample
@@ -88,39 +88,53 @@ def _linear(t: float) -> np.ndarray:
     return Q0 + np.array([0.2, -0.1, 0.05]) * t
 
 
-@pytest.mark.parametrize("controller", ["pdg", "ctc"])
-def test_jittered_samples_are_resampled_onto_the_control_grid(controller: str) -> None:
-    """Readings taken at uneven times (a busy machine, emulated drivers) give the controller the
-    same inputs as readings exactly on its grid: here the motion is linear, so interpolation is exact."""
-    on_grid = ControlLoop(build_controller({**_params(controller), "scenario": "", "scenario_short": False,
-                                            "pid_preset": "thesis_table_5_6"}, DT)[0], Q0, 0.5)
-    uneven = make_control_loop(_params(controller))
-    for loop in (on_grid, uneven):
-        loop.buffer = SetpointBuffer(capacity=10**5)
-        _stream(loop, 2.0)
-    n = 200
-    expected = []
-    for k in range(n):
-        t = k * DT
-        out = on_grid.command(round(t * 1e9), JointSample(t, _linear(t), np.zeros(3), np.zeros(3)), 0.0)
-        assert out is not None
-        expected.append(out.command.value)
-    got = []  # every step the loop takes (a reading may end zero, one or two control periods)
-    real_step = uneven.controller.step
+def _spy(loop: ControlLoop) -> list[tuple[float, np.ndarray]]:
+    """Record (time, measured angles) of every controller step the loop takes (the real step runs)."""
+    seen: list[tuple[float, np.ndarray]] = []
+    real_step = loop.controller.step
 
-    def recording_step(*args: object) -> object:
-        cmd = real_step(*args)  # type: ignore[arg-type]
-        got.append(cmd.value)
-        return cmd
+    def recording_step(t: float, measurement: JointSample, reference: ReferenceSample) -> object:
+        seen.append((t, np.array(measurement.position_rad)))
+        return real_step(t, measurement, reference)
 
-    uneven.controller.step = recording_step  # type: ignore[method-assign]
-    rng = np.random.default_rng(11)
-    times = np.concatenate([[0.0], np.arange(1, n + 5) * DT + rng.uniform(-0.4, 0.4, n + 4) * DT])
+    loop.controller.step = recording_step  # type: ignore[method-assign,assignment]
+    return seen
+
+
+def _feed(loop: ControlLoop, times: np.ndarray) -> None:
     for t in times:
-        uneven.command(round(t * 1e9), JointSample(float(t), _linear(float(t)), np.zeros(3), np.zeros(3)), 0.0)
-    assert len(got) >= n and uneven.steps == len(got)
-    np.testing.assert_allclose(np.array(got[:n]), np.array(expected), rtol=1e-9, atol=1e-9)
-    assert uneven.resets == 0
+        loop.command(round(float(t) * 1e9), JointSample(float(t), _linear(float(t)), np.zeros(3), np.zeros(3)), 0.0)
+
+
+def test_each_reading_is_stepped_at_once_with_its_own_angles() -> None:
+    """Readings at uneven times (a busy machine, emulated drivers): one step per reading, on the
+    reading itself (no resampling delay)."""
+    loop = make_control_loop(_params("ctc"))
+    _stream(loop, 2.0)
+    seen = _spy(loop)
+    rng = np.random.default_rng(11)
+    times = np.arange(200) * DT + np.concatenate([[0.0], rng.uniform(-0.3, 0.3, 199) * DT])
+    _feed(loop, times)
+    assert len(seen) == 200 and loop.steps == 200 and loop.resets == 0
+    np.testing.assert_array_equal(np.array([t for t, _ in seen]), times)
+    np.testing.assert_allclose(np.array([q for _, q in seen]), np.array([_linear(t) for t in times]), atol=1e-15)
+
+
+def test_missed_readings_are_stepped_with_interpolated_angles_and_early_ones_skipped() -> None:
+    loop = make_control_loop(_params("pdg"))
+    _stream(loop, 2.0)
+    seen = _spy(loop)
+    _feed(loop, np.array([0.0, 1.0, 2.0, 5.0]) * DT)  # readings 3 and 4 lost on the way
+    np.testing.assert_allclose([t for t, _ in seen], np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0]) * DT, atol=1e-15)
+    np.testing.assert_allclose(seen[3][1], _linear(3 * DT), atol=1e-12)  # exact for a linear motion
+    np.testing.assert_allclose(seen[4][1], _linear(4 * DT), atol=1e-12)
+    # a stream three times faster than the control rate is stepped about once per period
+    fast = 5 * DT + np.arange(1, 61) * DT / 3
+    before = len(seen)
+    _feed(loop, fast)
+    step_times = np.array([t for t, _ in seen[before:]])
+    assert 18 <= step_times.size <= 21
+    assert np.all(np.diff(step_times) >= 0.5 * DT - 1e-12)
 
 
 def test_gap_resets_the_controller_and_silence_holds() -> None:

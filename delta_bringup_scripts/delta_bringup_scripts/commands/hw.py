@@ -59,6 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-move", type=float, default=0.6, metavar="S",
                         help="shortest automatically timed move, s (default 0.6: on the emulated drivers 0.3 s "
                              "moves overshoot by up to 0.13 rad, 0.6 s ones within ~1 mm; docs/serial_protocol.md)")
+    parser.add_argument("--speed-fraction", type=float, default=0.3, metavar="F",
+                        help="automatic move timing: fraction of the speed limits (default 0.3; the simulation "
+                             "uses 0.5: a 0.26 m approach then took 0.6 s and overshot by ~25 mm on the drivers)")
     parser.add_argument("--controller-node", action="store_true",
                         help="run the controller as its own node, closing the loop over DDS (default: the bridge "
                              "runs it on every status frame)")
@@ -89,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
     sim_args = argparse.Namespace(
         controller=args.controller, mode="realtime", robot=args.robot, rate=args.rate, actuation=args.actuation,
         scenario="", short=False, payload=0.0, model_error=0.0, single_process=False,
-        controller_node=args.controller_node, min_move_s=args.min_move,
+        controller_node=args.controller_node,
+        trajectory_extra=(("min_move_s", float(args.min_move)), ("speed_fraction", float(args.speed_fraction))),
         connect_timeout=args.connect_timeout, record=args.record, backend="serial",
         plant_extra=tuple(plant_parameters(args).items()))
     print(f"delta hw: plant node -> serial drivers on {args.port} ({args.baud} baud, {args.rate:g} Hz); "

@@ -65,7 +65,7 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
                        start_paused=getattr(args, "record", None) is not None
                        and getattr(args, "backend", "sim") == "sim",
                        controller_in_loop=args.mode == "realtime" and not args.controller_node and not args.scenario,
-                       min_move_s=getattr(args, "min_move_s", None))
+                       trajectory_extra=getattr(args, "trajectory_extra", ()))
 
 
 def run(args: argparse.Namespace) -> int:
