@@ -71,7 +71,8 @@ def test_new_user_session_target_and_circle(ros_env: dict[str, str], tmp_path: P
         m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
         assert m is not None, out.stdout
         n, rms, med, mx = int(m.group(1)), float(m.group(2)), float(m.group(3)), float(m.group(4))
-        assert n > 1000 and med < CIRCLE_MEDIAN_MM and rms < CIRCLE_RMS_MM and mx < CIRCLE_MAX_MM, out.stdout
+        assert n > 1000 and med < CIRCLE_MEDIAN_MM and rms < CIRCLE_RMS_MM and mx < CIRCLE_MAX_MM, \
+            out.stdout + hw.tail() + emu.tail()
         # (a VM stall can briefly delay the status stream: reported and recovered; no latched fault)
         assert not any(("driver fault" in x or "mismatch" in x) for x in hw.lines), "\n".join(hw.lines)
         assert hw.stop() == 0

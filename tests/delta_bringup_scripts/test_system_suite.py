@@ -235,7 +235,8 @@ def test_realtime_suite_closes_the_loop_in_the_plant(ros_env: dict[str, str], tm
     out = _delta(ros_env, "analyze", str(bag), "--json", str(tmp_path / "a.json"))
     assert out.returncode == 0, out.stdout + out.stderr
     metrics = json.loads((tmp_path / "a.json").read_text())["metrics"]
-    assert metrics["rms_error_m"] < max(2e-3 * rms, 5e-4), (metrics["rms_error_m"], rms)
+    # (the bag also holds the 0.3 s target move, which the client's circle figure does not)
+    assert metrics["rms_error_m"] < 2e-3, (metrics["rms_error_m"], rms)
 
 
 def test_crashed_plant_is_reported_by_the_controller(ros_env: dict[str, str], probe: Probe) -> None:

@@ -181,10 +181,12 @@ class PtyLink:
             self.bytes_lost[direction] += len(data)
 
     def _relay(self) -> None:
+        pc_quiet_until = 0.0  # no PC side open (EIO / EOF on its master): do not poll it until then
         while self._running:
             with self._lock:
                 pc = self._pc_master
-            fds = [self._drv_master] + ([pc] if pc is not None else [])
+            poll_pc = pc is not None and time.monotonic() >= pc_quiet_until
+            fds = [self._drv_master] + ([pc] if poll_pc and pc is not None else [])
             now = time.monotonic()
             wait = 0.02
             for q in self._pending.values():
@@ -197,9 +199,15 @@ class PtyLink:
             for fd in ready:
                 try:
                     data = os.read(fd, 4096)
-                except (BlockingIOError, OSError):
+                except BlockingIOError:
                     continue
+                except OSError:
+                    data = b""
                 if not data:
+                    # the master of a pty nobody has open reads EIO/EOF at once, forever: without
+                    # this pause the relay spun a core (50 %, and all of one under SCHED_FIFO)
+                    if fd == pc:
+                        pc_quiet_until = time.monotonic() + 0.005
                     continue
                 direction = "to_driver" if fd == pc else "to_pc"
                 f = self.faults[direction]
