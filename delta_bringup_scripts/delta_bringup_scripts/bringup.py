@@ -67,6 +67,8 @@ class SuiteConfig:
     controller_in_loop: bool = False
     #: Further trajectory-node parameters as (name, value) pairs (``delta hw``: gentler motion timing).
     trajectory_extra: tuple[tuple[str, Any], ...] = ()
+    #: Further IK-node parameters as (name, value) pairs.
+    ik_extra: tuple[tuple[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
         if self.controller_in_loop and self.time_mode != "realtime":
@@ -118,7 +120,7 @@ def suite_parameters(cfg: SuiteConfig) -> dict[str, dict[str, Any]]:
                      "payload_kg": float(cfg.payload_kg), "max_steps": int(cfg.max_steps),
                      "start_paused": bool(cfg.start_paused), "backend": cfg.backend, **in_loop,
                      **dict(cfg.plant_extra)},
-        IK.name: {"robot": cfg.robot},
+        IK.name: {"robot": cfg.robot, **dict(cfg.ik_extra)},
         CONTROLLER.name: ctrl,
         TRAJECTORY.name: {**common, "preview_steps": preview, "initial_position_rad": start_list,
                           "scenario": cfg.scenario, "scenario_short": cfg.scenario_short,

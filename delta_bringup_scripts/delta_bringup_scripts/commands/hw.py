@@ -54,8 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect-timeout", type=float, default=90.0, metavar="S",
                         help="give up if homing + connecting takes longer (default 90)")
     parser.add_argument("--realtime-priority", type=int, default=40, metavar="N",
-                        help="run the bridge's loop under SCHED_FIFO at N when the OS allows (root or CAP_SYS_NICE); "
-                             "0 = normal scheduling (default 40)")
+                        help="run the bridge's loop under SCHED_FIFO at N, and the trajectory and IK nodes at N - 10, "
+                             "when the OS allows (root or CAP_SYS_NICE); 0 = normal scheduling (default 40)")
     parser.add_argument("--min-move", type=float, default=0.6, metavar="S",
                         help="shortest automatically timed move, s (default 0.6: on the emulated drivers 0.3 s "
                              "moves overshoot by up to 0.13 rad, 0.6 s ones within ~1 mm; docs/serial_protocol.md)")
@@ -93,7 +93,9 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller, mode="realtime", robot=args.robot, rate=args.rate, actuation=args.actuation,
         scenario="", short=False, payload=0.0, model_error=0.0, single_process=False,
         controller_node=args.controller_node,
-        trajectory_extra=(("min_move_s", float(args.min_move)), ("speed_fraction", float(args.speed_fraction))),
+        trajectory_extra=(("min_move_s", float(args.min_move)), ("speed_fraction", float(args.speed_fraction)),
+                          ("realtime_priority", max(0, int(args.realtime_priority) - 10))),
+        ik_extra=(("realtime_priority", max(0, int(args.realtime_priority) - 10)),),
         connect_timeout=args.connect_timeout, record=args.record, backend="serial",
         plant_extra=tuple(plant_parameters(args).items()))
     print(f"delta hw: plant node -> serial drivers on {args.port} ({args.baud} baud, {args.rate:g} Hz); "

@@ -65,7 +65,8 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
                        start_paused=getattr(args, "record", None) is not None
                        and getattr(args, "backend", "sim") == "sim",
                        controller_in_loop=args.mode == "realtime" and not args.controller_node and not args.scenario,
-                       trajectory_extra=getattr(args, "trajectory_extra", ()))
+                       trajectory_extra=getattr(args, "trajectory_extra", ()),
+                       ik_extra=getattr(args, "ik_extra", ()))
 
 
 def run(args: argparse.Namespace) -> int:

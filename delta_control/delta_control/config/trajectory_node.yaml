@@ -21,3 +21,4 @@ trajectory_node:
     chunk_steps: 10
     scenario: ""
     scenario_short: false
+    realtime_priority: 0

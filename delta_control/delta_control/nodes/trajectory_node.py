@@ -85,6 +85,8 @@ PARAMS = [
               "looks it up by the joint state's stamp, so DDS delay does not lag the reference)", min=0.0, max=1.0),
     ParamSpec("chunk_steps", int, "realtime: control ticks per set-point message (each message carries that many "
               "samples, plus the preview)", min=1, max=1000),
+    ParamSpec("realtime_priority", int, "run this node under SCHED_FIFO at this priority when the OS allows "
+              "(delta hw: the set-point chain must keep up with the robot); 0 = normal scheduling", min=0, max=99),
     ParamSpec("scenario", str, "play this delta_control scenario from t = 0 ('' = serve goals)"),
     ParamSpec("scenario_short", bool, "play the shortened version of the scenario"),
 ]
@@ -97,6 +99,10 @@ class TrajectoryNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         p = declare_parameters(self, PARAMS, load_defaults("delta_control", NODE_NAME))
         self.params = p
+        if p["realtime_priority"]:
+            from delta_description.realtime import set_realtime_priority
+
+            self.get_logger().info(f"scheduling: {set_realtime_priority(p['realtime_priority'])}")
         self.robot = load_robot(p["robot"])
         self.kin = DeltaKinematics.from_robot(self.robot)
         self.dt_ns = round(1e9 / p["rate_hz"])

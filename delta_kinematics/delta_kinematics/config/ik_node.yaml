@@ -2,3 +2,4 @@
 ik_node:
   ros__parameters:
     robot: thesis_delta
+    realtime_priority: 0

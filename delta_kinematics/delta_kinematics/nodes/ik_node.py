@@ -26,7 +26,10 @@ from delta_kinematics.kinematics import DeltaKinematics
 from delta_kinematics.motion import inverse_motion
 
 NODE_NAME = "ik_node"
-PARAMS = [ParamSpec("robot", str, "robot description: a YAML file path or a packaged robot name")]
+PARAMS = [ParamSpec("robot", str, "robot description: a YAML file path or a packaged robot name"),
+          ParamSpec("realtime_priority", int, "run this node under SCHED_FIFO at this priority when the OS allows "
+                    "(delta hw: the set-point chain must keep up with the robot); 0 = normal scheduling",
+                    min=0, max=99)]
 
 
 class IKNode(Node):
@@ -35,6 +38,10 @@ class IKNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         p = declare_parameters(self, PARAMS, load_defaults("delta_kinematics", NODE_NAME))
+        if p["realtime_priority"]:
+            from delta_description.realtime import set_realtime_priority
+
+            self.get_logger().info(f"scheduling: {set_realtime_priority(p['realtime_priority'])}")
         self.kin = DeltaKinematics.from_robot(load_robot(p["robot"]))
         self.rejected = 0
         self.pub = self.create_publisher(JointTrajectory, ifc.JOINT_SETPOINT, ifc.CONTROL_QOS)

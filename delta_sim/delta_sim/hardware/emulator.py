@@ -668,7 +668,7 @@ def run(args: object) -> int:
     for kind, _, _, _ in timed:
         if kind not in FAULT_KINDS:
             raise ParameterError(f"unknown fault kind {kind!r}; known: {list(FAULT_KINDS)}")
-    from delta_sim.realtime import set_realtime_priority
+    from delta_description.realtime import set_realtime_priority
 
     sched = set_realtime_priority(a.realtime_priority)  # type: ignore[attr-defined]  # threads below inherit it
     emu = DriverEmulator(robot, a.link, tuple(a.initial), tuple(a.direction),  # type: ignore[attr-defined]

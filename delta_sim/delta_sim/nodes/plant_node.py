@@ -227,7 +227,7 @@ class PlantNode(Node):
         self.serial = p["backend"] == "serial"
         self.loop: Any = load_control_loop(p) if p["controller"] else None
         if p["realtime_priority"] and p["time_mode"] == "realtime":
-            from delta_sim.realtime import set_realtime_priority
+            from delta_description.realtime import set_realtime_priority
 
             # before the backend starts its threads: they inherit the policy
             self.get_logger().info(f"scheduling: {set_realtime_priority(p['realtime_priority'])}")
