@@ -20,14 +20,17 @@ HELP = "start the suite on the serial motor drivers (real robot or delta driver-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", required=True, help="serial device of the driver boards (e.g. /dev/ttyUSB0)")
     parser.add_argument("--baud", type=int, default=460800, help="baud rate (default 460800)")
-    parser.add_argument("--controller", choices=("pid", "pdg", "ctc", "mpc"), default="ctc",
-                        help="control law (default ctc: computed torque; run by the bridge on every status frame)")
+    parser.add_argument("--controller", choices=("pid", "pdg", "ctc", "mpc"), default=None,
+                        help="control law (default ctc: computed torque, run by the bridge on every status frame; "
+                             "with --controller-node: pdg)")
     add_robot_argument(parser)
-    parser.add_argument("--actuation", choices=("torque", "motor"), default="motor",
+    parser.add_argument("--actuation", choices=("torque", "motor"), default=None,
                         help="motor: the controller's torque goes through its own motor model (deadbeat current law "
                              "on the drivers' measured current) to volts (default); torque: the bridge turns the "
                              "torque into volts with its steady-state motor model and the newest measured speed "
-                             "(less precise: see docs/serial_protocol.md)")
+                             "(less precise, see docs/serial_protocol.md; the default with --controller-node: the "
+                             "deadbeat law on a current measured 5-10 ms earlier over DDS trips the over-current "
+                             "limit)")
     parser.add_argument("--rate", type=float, default=250.0, metavar="HZ",
                         help="status/command exchange rate = control rate (default 250: what the whole Python/DDS "
                              "suite sustains on a shared 2-core machine; the link itself does 500-1000, see "
@@ -90,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
     from delta_bringup_scripts.commands import sim
 
     sim_args = argparse.Namespace(
-        controller=args.controller, mode="realtime", robot=args.robot, rate=args.rate, actuation=args.actuation,
+        controller=args.controller or ("pdg" if args.controller_node else "ctc"), mode="realtime", robot=args.robot,
+        rate=args.rate, actuation=args.actuation or ("torque" if args.controller_node else "motor"),
         scenario="", short=False, payload=0.0, model_error=0.0, single_process=False,
         controller_node=args.controller_node,
         trajectory_extra=(("min_move_s", float(args.min_move)), ("speed_fraction", float(args.speed_fraction)),
