@@ -126,9 +126,7 @@ def suite_parameters(cfg: SuiteConfig) -> dict[str, dict[str, Any]]:
                           "scenario": cfg.scenario, "scenario_short": cfg.scenario_short,
                           **dict(cfg.trajectory_extra)},
     }
-    if cfg.controller_in_loop:
-        del out[CONTROLLER.name]
-    return out
+    return {n.name: out[n.name] for n in cfg.nodes}
 
 
 class _NoAliasDumper(yaml.SafeDumper):
@@ -176,7 +174,7 @@ def pipeline_links(actuation: str, lockstep: bool, controller_in_loop: bool = Fa
 
     links = [ifc.CARTESIAN_SETPOINT, ifc.JOINT_SETPOINT]
     if not controller_in_loop:  # in the loop, the plant publishes its commands for recorders only
-        links += [ifc.JOINT_STATES, ifc.JOINT_COMMAND if actuation == "torque" else ifc.MOTOR_COMMAND]
+        links += [ifc.JOINT_STATES, ifc.command_topic(actuation)]
     if lockstep:
         links.append(ifc.CLOCK)
     return links

@@ -21,6 +21,13 @@ def delta_executable() -> str:
     return str(Path(sys.executable).with_name("delta"))
 
 
+def run_delta(args: Sequence[str], env: Mapping[str, str],
+              timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """``delta <args>`` run to its end (output captured), as a user types it in another terminal."""
+    return subprocess.run([delta_executable(), *args], env=dict(env), capture_output=True, text=True,
+                          timeout=timeout_s, check=False)
+
+
 class DeltaProcess:
     """``delta <args>`` started at once, stdout and stderr merged into :attr:`lines`.
 
@@ -105,4 +112,4 @@ class DeltaProcess:
             self._reader.join(timeout=5)
 
 
-__all__ = ["DeltaProcess", "delta_executable"]
+__all__ = ["DeltaProcess", "delta_executable", "run_delta"]

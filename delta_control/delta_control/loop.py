@@ -17,7 +17,7 @@ ROS-free: set-points come in as arrays (the node converts the message).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -62,12 +62,15 @@ def preview_steps_needed(controller: Controller) -> int:
 
 @dataclass(frozen=True)
 class LoopStatus:
-    """What :meth:`ControlLoop.command` did: the command, and whether it held or fell back."""
+    """What :meth:`ControlLoop.command` did: the command, and why it held (if it did)."""
 
     command: Command
-    holding: bool
     #: "" or why the hold started ("no set-point yet", "set-points silent for 0.50 s").
     reason: str
+
+    @property
+    def holding(self) -> bool:
+        return bool(self.reason)
 
 
 class ControlLoop:
@@ -100,7 +103,6 @@ class ControlLoop:
         self._prev: tuple[float, np.ndarray] | None = None  # (device time s, angles) of the last step
         self._next = 0.0  # device time the next control period is due, s
         self.steps = 0
-        self.fallbacks = 0
         self.resets = 0
 
     def add_setpoint(self, t_ns: int, offsets_ns: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
@@ -122,8 +124,8 @@ class ControlLoop:
                 self.buffer = SetpointBuffer()
             return self.hold_ref, f"set-points silent for {silent_s:.2f} s"
         ref = self.buffer.at(t_ns)
-        if ref is None:  # cannot happen once a set-point came, unless it was dropped as silent
-            return self.hold_ref, "no set-point"
+        if ref is None:  # the buffer was emptied when the set-points went silent; none came since
+            return self.hold_ref, f"set-points silent for {silent_s:.2f} s"
         self.buffer.prune_before(t_ns)
         return ref, ""
 
@@ -147,8 +149,6 @@ class ControlLoop:
         Raises:
             DeltaError: the controller refused the step (e.g. a NaN measurement); the caller holds.
         """
-        from delta_sim.backend import JointSample
-
         t_dev = float(sample.time_s)
         q = np.asarray(sample.position_rad, dtype=np.float64)
         dt = self.controller.dt
@@ -172,13 +172,9 @@ class ControlLoop:
         out: LoopStatus | None = None
         for tk, qk, stamp in steps:
             ref, reason = self.reference(stamp, wall_s)
-            reading = sample if qk is q else JointSample(tk, qk, np.asarray(sample.velocity_rad_s),
-                                                         np.asarray(sample.effort_nm))
-            cmd = self.controller.step(tk, reading, ref)
+            reading = sample if qk is q else replace(sample, time_s=tk, position_rad=qk)
+            out = LoopStatus(self.controller.step(tk, reading, ref), reason)
             self.steps += 1
-            if cmd.fallback:
-                self.fallbacks += 1
-            out = LoopStatus(cmd, bool(reason), reason)
         self._prev = (t_dev, q)
         return out
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import os
 
+from delta_description.errors import ParameterError
+
 
 def set_realtime_priority(priority: int) -> str:
     """Run the *calling thread* (and the threads it starts from now on) under ``SCHED_FIFO`` at
@@ -20,14 +22,12 @@ def set_realtime_priority(priority: int) -> str:
     if priority <= 0:
         return "normal scheduling"
     if not 1 <= priority <= 99:
-        from delta_description.errors import ParameterError
-
         raise ParameterError(f"real-time priority must be 0 (off) or 1..99, got {priority}")
     if not hasattr(os, "sched_setscheduler"):
         return f"SCHED_FIFO {priority} not available on this OS: normal scheduling"
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError) as exc:
+    except OSError as exc:  # PermissionError without CAP_SYS_NICE
         return f"SCHED_FIFO {priority} refused ({exc.strerror or exc}): normal scheduling"
     return f"SCHED_FIFO priority {priority}"
 

@@ -169,7 +169,7 @@ def joint_array(value: Any, name: str, *, batch: bool = True) -> NDArray[np.floa
 
 def positive_time(value: Any, name: str = "dt") -> float:
     """A finite, strictly positive float (seconds)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+    if isinstance(value, bool) or not isinstance(value, _NUMBER):
         raise InputError(f"{name} must be a number of seconds, got {value!r}")
     v = float(value)
     if not math.isfinite(v) or v <= 0.0:

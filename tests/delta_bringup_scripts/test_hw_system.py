@@ -29,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from delta_bringup_scripts.bag.reader import read_bag
-from delta_bringup_scripts.cli_process import DeltaProcess
+from delta_bringup_scripts.cli_process import DeltaProcess, run_delta
 from delta_description import load_robot
 from delta_description.ros import interfaces as ifc
 from delta_sim.hardware import protocol as P
@@ -49,8 +49,7 @@ CIRCLE_MAX_MM = 100.0
 
 
 def _delta(env: dict[str, str], *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(BIN / "delta"), *args], env=env, capture_output=True, text=True, timeout=timeout,
-                          check=False)
+    return run_delta(args, env, timeout)
 
 
 def test_new_user_session_target_and_circle(ros_env: dict[str, str], tmp_path: Path) -> None:
@@ -63,7 +62,7 @@ def test_new_user_session_target_and_circle(ros_env: dict[str, str], tmp_path: P
         hw = DeltaProcess(["hw", "--port", device, "--record", str(tmp_path)], ros_env)
         hw.expect("Ctrl-C to stop", 120.0)
         out = _delta(ros_env, "target", "0.05", "0.05", "-0.7", "--timeout", "60")
-        assert out.returncode == 0, out.stdout + out.stderr + "\n".join(hw.lines[-30:])
+        assert out.returncode == 0, out.stdout + out.stderr + hw.tail(30)
         err_mm = float(re.search(r"final error ([0-9.]+) mm", out.stdout).group(1))  # type: ignore[union-attr]
         assert err_mm < 0.5  # settled (0.3 s inside the 1 mm tolerance); measured 0.02-0.1 mm
         out = _delta(ros_env, "circle", "--timeout", "60")
@@ -158,7 +157,7 @@ def stack(ros_env: dict[str, str]) -> Iterator[tuple[DriverEmulator, DeltaProces
         code = hw.stop()
         probe.close()
         emu.stop()
-        assert code == 0, "\n".join(hw.lines[-30:])
+        assert code == 0, hw.tail(30)
 
 
 def test_faults_over_the_stack_are_reported_and_safe(stack: tuple[DriverEmulator, DeltaProcess, DiagProbe]) -> None:

@@ -39,7 +39,7 @@ from delta_bringup_scripts.bringup import (
     wait_connected,
     write_params_file,
 )
-from delta_bringup_scripts.cli_process import DeltaProcess
+from delta_bringup_scripts.cli_process import DeltaProcess, run_delta
 from delta_bringup_scripts.supervisor import Supervisor
 from delta_control.scenarios import run_scenario
 from delta_description.ros import interfaces as ifc
@@ -121,8 +121,7 @@ def _alive(pid: int) -> bool:
 
 
 def _delta(env: dict[str, str], *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(BIN / "delta"), *args], env=env, capture_output=True, text=True, timeout=timeout,
-                          check=False)
+    return run_delta(args, env, timeout)
 
 
 def test_lockstep_over_dds_equals_in_process_run(ros_env: dict[str, str], probe: Probe) -> None:

@@ -60,22 +60,20 @@ NOT_RECORDED = ("solve_time_ms", "solver_iterations", "fallback_steps")
 
 @dataclass
 class Stream:
-    """One topic's samples keyed by stamp: values, first receive/publish time, duplicate count."""
+    """One topic's samples keyed by stamp: values, first receive time, duplicate count, and (set-point
+    topics) every decoded message, for the real-time alignment (:func:`setpoint_timeline`)."""
 
     values: dict[int, Any] = field(default_factory=dict)
     received_ns: dict[int, int] = field(default_factory=dict)
-    published_ns: dict[int, int] = field(default_factory=dict)
-    receive_times_ns: list[int] = field(default_factory=list)
     duplicates: int = 0
+    decoded: list[Any] = field(default_factory=list)
 
-    def add(self, stamp: int, value: Any, received: int, published: int) -> None:
-        self.receive_times_ns.append(received)
+    def add(self, stamp: int, value: Any, received: int) -> None:
         if stamp in self.values:
             self.duplicates += 1
             return
         self.values[stamp] = value
         self.received_ns[stamp] = received
-        self.published_ns[stamp] = published
 
 
 def _stamp(header: Any) -> int:
@@ -99,17 +97,25 @@ def _js_value(m: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return pick(m.position), pick(m.velocity), pick(m.effort)
 
 
-def _jt_value(m: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    idx = _joint_order(list(m.joint_names))
-    p = m.points[0]
+Triple = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _jt_point(p: Any, idx: list[int]) -> Triple:
     return (np.asarray(p.positions, dtype=np.float64)[idx], np.asarray(p.velocities, dtype=np.float64)[idx],
             np.asarray(p.accelerations, dtype=np.float64)[idx])
 
 
-def _cart_value(m: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    p = m.points[0]
+def _cart_point(p: Any) -> Triple:
     tr, v, a = p.transforms[0].translation, p.velocities[0].linear, p.accelerations[0].linear
     return np.array([tr.x, tr.y, tr.z]), np.array([v.x, v.y, v.z]), np.array([a.x, a.y, a.z])
+
+
+def _jt_value(m: Any) -> Triple:
+    return _jt_point(m.points[0], _joint_order(list(m.joint_names)))
+
+
+def _cart_value(m: Any) -> Triple:
+    return _cart_point(m.points[0])
 
 
 def _ee_value(m: Any) -> np.ndarray:
@@ -120,46 +126,33 @@ _EXTRACT = {JOINT_STATES: _js_value, JOINT_COMMAND: _js_value, MOTOR_COMMAND: _j
             JOINT_SETPOINT: _jt_value, CARTESIAN_SETPOINT: _cart_value, EE_POSITION: _ee_value}
 
 
-def _jt_points(m: Any) -> list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
-    idx = _joint_order(list(m.joint_names))
+def _points(m: Any, topic: str) -> list[tuple[int, Triple]]:
+    """Every point of a set-point message at its own time (stamp + ``time_from_start``, ns)."""
     t0 = _stamp(m.header)
+    idx = _joint_order(list(m.joint_names)) if topic == JOINT_SETPOINT else []
     return [(t0 + int(p.time_from_start.sec) * NS + int(p.time_from_start.nanosec),
-             (np.asarray(p.positions, dtype=np.float64)[idx], np.asarray(p.velocities, dtype=np.float64)[idx],
-              np.asarray(p.accelerations, dtype=np.float64)[idx])) for p in m.points]
+             _jt_point(p, idx) if topic == JOINT_SETPOINT else _cart_point(p)) for p in m.points]
 
 
-def _cart_points(m: Any) -> list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
-    t0 = _stamp(m.header)
-    out = []
-    for p in m.points:
-        tr, v, a = p.transforms[0].translation, p.velocities[0].linear, p.accelerations[0].linear
-        out.append((t0 + int(p.time_from_start.sec) * NS + int(p.time_from_start.nanosec),
-                    (np.array([tr.x, tr.y, tr.z]), np.array([v.x, v.y, v.z]), np.array([a.x, a.y, a.z]))))
-    return out
-
-
-def setpoint_timeline(bag: Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Every point of every set-point message of ``topic`` at its own time (stamp +
-    ``time_from_start``), a later message's point replacing an earlier one for the same time (a
-    preview point is replaced by the sample it previews): times (N,) ns and (N, 3) position,
-    velocity, acceleration. Real-time runs send chunks of samples per message."""
-    fn = _jt_points if topic == JOINT_SETPOINT else _cart_points
-    pts: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    for msg in bag.messages:
-        if msg.topic == topic:
-            pts.update(fn(bag.decode(msg)))
+def setpoint_timeline(stream: Stream, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    """Every point of every set-point message of ``topic`` (its :class:`Stream`) at its own time,
+    a later message's point replacing an earlier one for the same time (a preview point is
+    replaced by the sample it previews): times (N,) ns and (N, 9) position, velocity,
+    acceleration side by side. Real-time runs send chunks of samples per message."""
+    pts: dict[int, Triple] = {}
+    for m in stream.decoded:
+        pts.update(_points(m, topic))
     times = np.array(sorted(pts), dtype=np.int64)
     if times.size == 0:
-        z = np.zeros((0, 3))
-        return times, z, z, z
-    vals = [pts[int(t)] for t in times]
-    return times, *(np.stack([v[i] for v in vals]) for i in range(3))  # type: ignore[return-value]
+        return times, np.zeros((0, 9))
+    return times, np.stack([np.concatenate(pts[int(t)]) for t in times])
 
 
 def interpolate_at(times: np.ndarray, values: np.ndarray, at: np.ndarray, max_gap_ns: int) -> np.ndarray:
-    """``values`` (N, 3) sampled at ``times`` (N,) linearly interpolated at ``at`` (M,); NaN where
-    ``at`` is outside them or its two neighbours are more than ``max_gap_ns`` apart."""
-    out = np.full((at.size, 3), math.nan)
+    """``values`` (N, k) sampled at sorted, distinct ``times`` (N,) linearly interpolated at ``at``
+    (M,); NaN rows where ``at`` is outside them or its two neighbours are more than ``max_gap_ns``
+    apart."""
+    out = np.full((at.size, values.shape[1]), math.nan)
     if times.size < 2:
         return out
     hi = np.searchsorted(times, at)
@@ -167,10 +160,9 @@ def interpolate_at(times: np.ndarray, values: np.ndarray, at: np.ndarray, max_ga
     hi_ok = hi[ok]
     lo = hi_ok - 1
     span = times[hi_ok] - times[lo]
-    good = span <= max_gap_ns
-    f = ((at[ok] - times[lo]) / np.maximum(span, 1))[:, None]
+    f = ((at[ok] - times[lo]) / span)[:, None]
     res = values[lo] + f * (values[hi_ok] - values[lo])
-    res[~good] = math.nan
+    res[span > max_gap_ns] = math.nan
     out[ok] = res
     return out
 
@@ -183,9 +175,11 @@ def streams(bag: Bag) -> dict[str, Stream]:
         if fn is None:
             continue
         m = bag.decode(msg)
-        if msg.topic in (JOINT_SETPOINT, CARTESIAN_SETPOINT) and not m.points:
-            continue
-        out[msg.topic].add(_stamp(m.header), fn(m), msg.log_time_ns, msg.publish_time_ns)
+        if msg.topic in (JOINT_SETPOINT, CARTESIAN_SETPOINT):
+            if not m.points:
+                continue
+            out[msg.topic].decoded.append(m)
+        out[msg.topic].add(_stamp(m.header), fn(m), msg.log_time_ns)
     return out
 
 
@@ -233,12 +227,15 @@ def bag_log(bag: Bag, *, output_limit: float | None = None, steps: int | None = 
     st = streams(bag)
     cmd_topic = JOINT_COMMAND if st[JOINT_COMMAND].values else MOTOR_COMMAND
     js, sp, cmd = st[JOINT_STATES].values, st[JOINT_SETPOINT].values, st[cmd_topic].values
+    cart_sp, ee = st[CARTESIAN_SETPOINT].values, st[EE_POSITION].values
     stamps = sorted(set(js) & set(sp) & set(cmd))
     answered = sorted(set(js) & set(cmd))
     if answered and len(stamps) < len(answered) // 2:
         # real time: the plant stamps its own readings; the set-points (sent ahead, in chunks) are
         # interpolated at each reading's stamp
-        stamps = _realtime_rows(bag, st, answered)
+        sp = _interpolated_setpoints(st[JOINT_SETPOINT], JOINT_SETPOINT, answered)
+        cart_sp = _interpolated_setpoints(st[CARTESIAN_SETPOINT], CARTESIAN_SETPOINT, answered)
+        stamps = list(sp)
     if not stamps:
         counts = {t: len(st[t].values) for t in (JOINT_STATES, JOINT_SETPOINT, cmd_topic)}
         raise InputError(f"the bag has no stamp with a joint state, a joint set-point and a command "
@@ -255,7 +252,6 @@ def bag_log(bag: Bag, *, output_limit: float | None = None, steps: int | None = 
     effort = np.stack([js[s][2] for s in stamps])
     u = np.stack([cmd[s][2] for s in stamps])
     ref_q, ref_qd, ref_qdd = (np.stack([sp[s][i] for s in stamps]) for i in range(3))
-    cart_sp, ee = st[CARTESIAN_SETPOINT].values, st[EE_POSITION].values
     cart_ok = all(s in cart_sp and s in ee for s in stamps)
     nan3 = np.full(3, math.nan)
     cp, cv, ca = (np.stack([cart_sp[s][i] if s in cart_sp else nan3 for s in stamps]) for i in range(3))
@@ -271,23 +267,17 @@ def bag_log(bag: Bag, *, output_limit: float | None = None, steps: int | None = 
     return BagLog(log, t_ns, st, cmd_topic, missing, cart_ok)
 
 
-def _realtime_rows(bag: Bag, st: dict[str, Stream], answered: list[int]) -> list[int]:
-    """Fill the joint and Cartesian set-point streams at the stamps of the answered joint states
-    (interpolated from every set-point point); returns the stamps that have a set-point."""
+def _interpolated_setpoints(stream: Stream, topic: str, answered: list[int]) -> dict[int, Triple]:
+    """The set-point of ``topic`` at each stamp of ``answered`` (in order) that lies within the
+    stream, interpolated from every point of every message (:func:`setpoint_timeline`)."""
+    times, pva = setpoint_timeline(stream, topic)
+    if times.size < 2:
+        return {}
     at = np.asarray(answered, dtype=np.int64)
-    rows: list[int] = []
-    for topic in (JOINT_SETPOINT, CARTESIAN_SETPOINT):
-        times, p, v, a = setpoint_timeline(bag, topic)
-        if times.size < 2:
-            continue
-        gap = int(1.5 * np.median(np.diff(times)))
-        ip, iv, ia = (interpolate_at(times, x, at, gap) for x in (p, v, a))
-        ok = np.isfinite(ip).all(axis=1)
-        values = {int(t): (ip[i], iv[i], ia[i]) for i, t in enumerate(at) if ok[i]}
-        st[topic].values.update(values)
-        if topic == JOINT_SETPOINT:
-            rows = sorted(values)
-    return rows
+    gap = int(1.5 * np.median(np.diff(times)))
+    vals = interpolate_at(times, pva, at, gap)
+    ok = np.isfinite(vals).all(axis=1)
+    return {int(t): (row[0:3], row[3:6], row[6:9]) for t, row in zip(at[ok], vals[ok], strict=True)}
 
 
 def measured_view(log: Any, kinematics: Any) -> Any:

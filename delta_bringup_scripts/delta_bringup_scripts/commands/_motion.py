@@ -170,25 +170,20 @@ class MotionClient:
             e = np.linalg.norm(np.stack([w.ee[t] - w.desired[t] for t in common]), axis=1)
             return _stats(e)
         # realtime: the plant stamps its own ticks; compare with the set-point interpolated linearly
-        # at each measurement's stamp between the two ticks around it (both present, one period apart)
+        # at each measurement's stamp between the two ticks around it (at most 1.5 periods apart)
+        from delta_bringup_scripts.bag.analyze import interpolate_at
+
         ds = np.array(sorted(t for t in w.desired if t > since_ns), dtype=np.int64)
         es = np.array(sorted(t for t in w.ee if t > since_ns), dtype=np.int64)
         if ds.size < 2 or es.size == 0:
             return math.nan, math.nan, math.nan, 0
         period = int(np.median(np.diff(ds)))
-        hi = np.searchsorted(ds, es)
-        ok = (hi > 0) & (hi < ds.size)
-        es, hi = es[ok], hi[ok]
-        lo = hi - 1
-        ok = (ds[hi] - ds[lo]) <= period + period // 2
-        es, lo, hi = es[ok], lo[ok], hi[ok]
-        if es.size == 0:
+        desired = interpolate_at(ds, np.stack([w.desired[int(t)] for t in ds]), es, period + period // 2)
+        ok = np.isfinite(desired).all(axis=1)
+        if not ok.any():
             return math.nan, math.nan, math.nan, 0
-        d = np.stack([w.desired[int(t)] for t in ds])
-        f = ((es - ds[lo]) / (ds[hi] - ds[lo]))[:, None]
-        desired = d[lo] + f * (d[hi] - d[lo])
-        measured = np.stack([w.ee[int(t)] for t in es])
-        return _stats(np.linalg.norm(measured - desired, axis=1))
+        measured = np.stack([w.ee[int(t)] for t in es[ok]])
+        return _stats(np.linalg.norm(measured - desired[ok], axis=1))
 
 
 def _stats(e: np.ndarray) -> tuple[float, float, float, int]:

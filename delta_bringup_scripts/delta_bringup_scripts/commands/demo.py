@@ -75,13 +75,12 @@ def kinematics_demo(args: argparse.Namespace, plot_path: Path) -> None:
 
 def simulation_demo(args: argparse.Namespace, out: Path) -> int:
     """Part 2 and 3, through the real commands (each a process, as in two terminals)."""
-    import subprocess
+    import os
     import time
 
-    from delta_bringup_scripts.cli_process import DeltaProcess, delta_executable
+    from delta_bringup_scripts.cli_process import DeltaProcess, run_delta
     from delta_bringup_scripts.ros_env import allocate_domain_id, ros_environment
 
-    delta = delta_executable()
     runs = out / "runs"
     robot_args = [] if args.robot is None else ["--robot", args.robot]
     with allocate_domain_id() as lease:  # a domain of its own: never drives someone else's robot
@@ -103,8 +102,7 @@ def simulation_demo(args: argparse.Namespace, out: Path) -> int:
             for step in steps:
                 print(f"\n$ delta {' '.join(step)}", flush=True)
                 t0 = time.monotonic()
-                res = subprocess.run([delta, *step, *(robot_args if step[0] == "target" else [])], env=env,
-                                     capture_output=True, text=True, timeout=600, check=False)
+                res = run_delta([*step, *(robot_args if step[0] == "target" else [])], env, 600.0)
                 for line in (res.stdout + res.stderr).splitlines():
                     print("  " + line)
                 print(f"  ({time.monotonic() - t0:.1f} s, exit code {res.returncode})", flush=True)
@@ -118,8 +116,8 @@ def simulation_demo(args: argparse.Namespace, out: Path) -> int:
         return 1
     bag = bags[-1]
     print(f"\n$ delta analyze {bag} --plot {out / 'plots'} --json {out / 'analysis.json'}", flush=True)
-    res = subprocess.run([delta, "analyze", str(bag), "--plot", str(out / "plots"), "--json",
-                          str(out / "analysis.json")], capture_output=True, text=True, timeout=600, check=False)
+    res = run_delta(["analyze", str(bag), "--plot", str(out / "plots"), "--json", str(out / "analysis.json")],
+                    os.environ, 600.0)
     print(res.stdout + res.stderr, end="")
     print(f"\nbag: {bag.resolve()} (open the .mcap in any MCAP viewer; `delta replay {bag}` republishes it)")
     return code or res.returncode

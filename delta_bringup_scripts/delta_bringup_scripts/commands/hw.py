@@ -92,14 +92,15 @@ def plant_parameters(args: argparse.Namespace) -> dict[str, object]:
 def run(args: argparse.Namespace) -> int:
     from delta_bringup_scripts.commands import sim
 
+    chain_priority = max(0, int(args.realtime_priority) - 10)  # trajectory and IK nodes
     sim_args = argparse.Namespace(
         controller=args.controller or ("pdg" if args.controller_node else "ctc"), mode="realtime", robot=args.robot,
         rate=args.rate, actuation=args.actuation or ("torque" if args.controller_node else "motor"),
         scenario="", short=False, payload=0.0, model_error=0.0, single_process=False,
         controller_node=args.controller_node,
         trajectory_extra=(("min_move_s", float(args.min_move)), ("speed_fraction", float(args.speed_fraction)),
-                          ("realtime_priority", max(0, int(args.realtime_priority) - 10))),
-        ik_extra=(("realtime_priority", max(0, int(args.realtime_priority) - 10)),),
+                          ("realtime_priority", chain_priority)),
+        ik_extra=(("realtime_priority", chain_priority),),
         connect_timeout=args.connect_timeout, record=args.record, backend="serial",
         plant_extra=tuple(plant_parameters(args).items()))
     print(f"delta hw: plant node -> serial drivers on {args.port} ({args.baud} baud, {args.rate:g} Hz); "

@@ -118,12 +118,10 @@ def run(args: argparse.Namespace) -> int:
             from delta_description.ros import interfaces as ifc
 
             bag_dir = start_recorder(sup, args.record, params_file)
-            start_processes(sup, params_file, cfg.nodes)
-            command = ifc.JOINT_COMMAND if actuation == "torque" else ifc.MOTOR_COMMAND
-            recorded = sorted({*links, ifc.EE_POSITION, ifc.JOINT_STATES, command})
+        start_processes(sup, params_file, cfg.nodes)
+        if args.record is not None:
+            recorded = sorted({*links, ifc.EE_POSITION, ifc.JOINT_STATES, ifc.command_topic(actuation)})
             wait_recorder_matched(sup, bag_dir, recorded, args.connect_timeout)
-        else:
-            start_processes(sup, params_file, cfg.nodes)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # our handlers stop the children
         watcher = rclpy.create_node("delta_sim_supervisor")
         try:

@@ -85,7 +85,6 @@ class ControllerNode(Node):
         q0 = np.asarray(setup.initial_theta, dtype=np.float64)
         self.hold_ref = ReferenceSample.hold(q0)
         self.setpoints = SetpointBuffer()
-        self.latest_ref: ReferenceSample | None = None
         self.pending: tuple[int, JointSample] | None = None
         self.pending_since = 0.0
         self.last_answer: tuple[int, JointState] | None = None
@@ -97,7 +96,7 @@ class ControllerNode(Node):
         self.rejected = 0
         self.fallbacks = 0
         self.pub = self.create_publisher(
-            JointState, ifc.JOINT_COMMAND if p["actuation"] == "torque" else ifc.MOTOR_COMMAND, ifc.CONTROL_QOS)
+            JointState, ifc.command_topic(p["actuation"]), ifc.CONTROL_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, 10)
         self.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, self._on_setpoint, ifc.CONTROL_QOS)
         # lockstep: every state must be answered; realtime: answer the newest, drop a backlog
@@ -123,7 +122,6 @@ class ControllerNode(Node):
         if self.holding_reported:
             self.holding_reported = False
             self.get_logger().info("set-points are back")
-        self.latest_ref = self.setpoints.newest
         self._try_answer()
 
     def _on_state(self, msg: JointState) -> None:
@@ -142,7 +140,7 @@ class ControllerNode(Node):
             return
         sample = JointSample(t_ns * 1e-9, q, np.nan_to_num(qd), np.nan_to_num(effort))
         if not self.lockstep:  # the set-point for this state's stamp (sent ahead by the trajectory node)
-            ref = self.setpoints.at(t_ns) if self.latest_ref is not None else None
+            ref = self.setpoints.at(t_ns)
             self.setpoints.prune_before(t_ns)
             self._answer(t_ns, sample, ref or self.hold_ref)
             return
@@ -184,7 +182,7 @@ class ControllerNode(Node):
             self.get_logger().error(f"no joint state for {now - self.last_state_wall:.2f} s: plant (or hardware "
                                     "bridge) silent; no commands are sent until it is back")
             self._diagnose(DiagnosticStatus.ERROR, "plant silent: no joint states")
-        if self.latest_ref is None and not self.holding_reported and self.lockstep:
+        if self.setpoints.newest is None and not self.holding_reported and self.lockstep:
             # Lockstep start-up: nothing moves until the first set-point arrives (the other nodes
             # may still be starting); answering with a hold here would make the run depend on
             # process start-up times.
@@ -195,7 +193,8 @@ class ControllerNode(Node):
         silent = now - self.last_setpoint_wall > self.params["setpoint_timeout_s"]
         if silent and not self.holding_reported:
             self.holding_reported = True
-            hold = self.latest_ref.position if self.latest_ref is not None else self.hold_ref.position
+            newest = self.setpoints.newest
+            hold = newest.position if newest is not None else self.hold_ref.position
             self.hold_ref = ReferenceSample.hold(hold)
             self.get_logger().warn(f"no set-point for {self.params['setpoint_timeout_s']:g} s: holding "
                                    f"{np.round(hold, 4).tolist()} rad")
@@ -205,8 +204,7 @@ class ControllerNode(Node):
             self.pending = None
             self._answer(t_ns, sample, ReferenceSample.hold(self.hold_ref.position, t_ns * 1e-9))
         if not self.lockstep and silent:
-            self.latest_ref = None  # realtime: answer with the hold reference
-            self.setpoints = SetpointBuffer()
+            self.setpoints = SetpointBuffer()  # realtime: answer with the hold reference
 
     def _diagnose(self, level: int, message: str) -> None:
         self.pub_diag.publish(diagnostic_array(

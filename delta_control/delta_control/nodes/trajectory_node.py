@@ -55,7 +55,7 @@ from delta_description.ros.convert import (
     time_ns,
 )
 from delta_description.ros.params import ParamSpec, declare_parameters, load_defaults
-from delta_description.ros.run import run_node
+from delta_description.ros.run import apply_realtime_priority, run_node
 from delta_kinematics import DeltaKinematics
 
 NODE_NAME = "trajectory_node"
@@ -99,10 +99,7 @@ class TrajectoryNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         p = declare_parameters(self, PARAMS, load_defaults("delta_control", NODE_NAME))
         self.params = p
-        if p["realtime_priority"]:
-            from delta_description.realtime import set_realtime_priority
-
-            self.get_logger().info(f"scheduling: {set_realtime_priority(p['realtime_priority'])}")
+        apply_realtime_priority(self, p["realtime_priority"])
         self.robot = load_robot(p["robot"])
         self.kin = DeltaKinematics.from_robot(self.robot)
         self.dt_ns = round(1e9 / p["rate_hz"])

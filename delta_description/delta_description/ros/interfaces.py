@@ -52,3 +52,8 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 #: Goal stream: reliable, volatile (a goal is an event, not a state).
 GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def command_topic(actuation: str) -> str:
+    """The command topic for an actuation: joint torques (``"torque"``) or motor volts (``"motor"``)."""
+    return JOINT_COMMAND if actuation == "torque" else MOTOR_COMMAND

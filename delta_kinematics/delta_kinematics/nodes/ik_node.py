@@ -21,7 +21,7 @@ from delta_description.errors import DeltaError
 from delta_description.ros import interfaces as ifc
 from delta_description.ros.convert import cartesian_setpoint_arrays, diagnostic_array, joint_setpoint_msg
 from delta_description.ros.params import ParamSpec, declare_parameters, load_defaults
-from delta_description.ros.run import run_node
+from delta_description.ros.run import apply_realtime_priority, run_node
 from delta_kinematics.kinematics import DeltaKinematics
 from delta_kinematics.motion import inverse_motion
 
@@ -38,10 +38,7 @@ class IKNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         p = declare_parameters(self, PARAMS, load_defaults("delta_kinematics", NODE_NAME))
-        if p["realtime_priority"]:
-            from delta_description.realtime import set_realtime_priority
-
-            self.get_logger().info(f"scheduling: {set_realtime_priority(p['realtime_priority'])}")
+        apply_realtime_priority(self, p["realtime_priority"])
         self.kin = DeltaKinematics.from_robot(load_robot(p["robot"]))
         self.rejected = 0
         self.pub = self.create_publisher(JointTrajectory, ifc.JOINT_SETPOINT, ifc.CONTROL_QOS)

@@ -41,7 +41,7 @@ import serial  # pyserial
 from numpy.typing import ArrayLike, NDArray
 
 from delta_description import Robot
-from delta_description.errors import DeltaError, ParameterError
+from delta_description.errors import DeltaError, InputError, ParameterError
 from delta_description.validation import joint_array, positive_time
 from delta_sim.backend import BackendHealth, BackendMode, JointBackend, JointSample
 from delta_sim.dynamics import DeltaDynamics
@@ -144,12 +144,6 @@ class SerialConfig:
                         current_limit_ma=round(self.current_limit_a * 1e3), max_duty=P.DUTY_SCALE)
 
 
-def _frozen(x: ArrayLike) -> NDArray[np.float64]:
-    a = np.array(x, dtype=np.float64)
-    a.setflags(write=False)
-    return a
-
-
 class SerialDriverBackend(JointBackend):
     """The driver boards over a serial port (see the module docstring).
 
@@ -169,6 +163,7 @@ class SerialDriverBackend(JointBackend):
         self.robot = robot
         self.config = config
         self.motor = DCMotor.from_actuator(robot.actuator)
+        self._kn = self.motor.joint_torque_per_amp  # N K: joint torque per ampere = back-EMF V per rad/s
         self.dynamics = DeltaDynamics(robot, "rigid", include_actuator_inertia=True)
         self._log = log or (lambda level, text: print(f"[{level}] serial bridge: {text}", flush=True))
         c = config
@@ -249,8 +244,6 @@ class SerialDriverBackend(JointBackend):
         """
         target = np.array(joint_array(theta, "theta", batch=False))
         if theta_dot is not None and np.any(joint_array(theta_dot, "theta_dot", batch=False) != 0.0):
-            from delta_description.errors import InputError
-
             raise InputError("the hardware starts at rest: theta_dot must be zero")
         deadline = time.monotonic() + self.config.homing_timeout_s
         self.referenced = False
@@ -269,9 +262,6 @@ class SerialDriverBackend(JointBackend):
                 self._send(P.Enable(0))
             raise
         self.referenced = True
-        self._homed_boot = self.boot_id
-        with self._lock:
-            self._unread.clear()  # readings taken while homing are not the consumer's
         self._log("info", f"referenced: offsets {np.round(self.offset_rad, 5).tolist()} rad; at "
                           f"{np.round(self._sample.position_rad, 4).tolist()} rad")
         return self._sample
@@ -285,7 +275,7 @@ class SerialDriverBackend(JointBackend):
         again at every STATUS while the torque command is younger than ``torque_hold_s``, so the
         back-EMF compensation never waits for the controller. ``dt`` is only checked.
         """
-        cmd = np.array(joint_array(command, "command", batch=False))
+        cmd = joint_array(command, "command", batch=False)
         positive_time(dt)
         if self._mode == "torque":
             lim = self.robot.limits.torque_limit_nm
@@ -308,7 +298,7 @@ class SerialDriverBackend(JointBackend):
         electrical time constant L/R is left to act as a lag), saturated at the supply."""
         m = self.motor
         w = np.asarray(self._sample.velocity_rad_s)
-        nk = m.gear_ratio * m.torque_constant_nm_per_a
+        nk = self._kn
         v = m.resistance_ohm * (torque_nm + m.reflected_damping_nm_s_per_rad * w) / nk + nk * w
         s = self._supply_v()
         return np.asarray(np.clip(v, -s, s), dtype=np.float64)
@@ -586,7 +576,7 @@ class SerialDriverBackend(JointBackend):
             raw = (pos - p0) / h
             tau = self.config.velocity_filter_s
             self._vel = self._vel + (h / (tau + h)) * (raw - self._vel) if tau > 0 else raw
-            kn = m.torque_constant_nm_per_a * m.gear_ratio
+            kn = self._kn
             w_emf = (volts - m.resistance_ohm * current - m.inductance_h * (current - i0) / h) / kn
             a = h / (MISMATCH_FILTER_S + h)
             self._mismatch += a * ((w_emf - raw) - self._mismatch)
@@ -600,8 +590,8 @@ class SerialDriverBackend(JointBackend):
                     self._send(P.Enable(0))
         self._prev = (t, pos, current)
         hit = any(mm.flags & P.MotorFlag.HOME_SWITCH for mm in st.motors)
-        sample = JointSample(t, _frozen(pos), _frozen(self._vel), _frozen(m.joint_torque_per_amp * current),
-                             _frozen(current), _frozen(volts), hit, self._saturated)
+        # (JointSample copies each array read-only)
+        sample = JointSample(t, pos, self._vel, self._kn * current, current, volts, hit, self._saturated)
         sent = self._sent_at.pop(st.ack_seq, None)
         if sent is not None:
             self.rtt_s.append(now - sent)
@@ -673,7 +663,7 @@ class SerialDriverBackend(JointBackend):
         """Find every joint's home switch (fast approach, back-off, slow approach); set the offsets."""
         v_fast = self.config.homing_speed_rad_s
         v_slow = v_fast * HOMING_SLOW_FRACTION
-        kemf = self.motor.torque_constant_nm_per_a * self.motor.gear_ratio
+        kemf = self._kn
         self._log("info", f"homing: joints move up (negative angles) at {v_fast:g} rad/s to their home switches")
         st = self._next_status(self.status_count, deadline)
         rel = self._rel()
@@ -728,7 +718,7 @@ class SerialDriverBackend(JointBackend):
 
     def _move_to_inner(self, target: NDArray[np.float64], deadline: float) -> None:
         """Move to ``target`` (rad) on a cosine profile at up to ``homing_speed_rad_s``, then settle."""
-        kemf = self.motor.torque_constant_nm_per_a * self.motor.gear_ratio
+        kemf = self._kn
         count = self.status_count
         self._next_status(count, deadline)
         count = self.status_count

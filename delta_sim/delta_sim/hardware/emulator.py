@@ -44,6 +44,7 @@ import serial  # pyserial
 
 from delta_description import Robot, load_robot
 from delta_description.errors import DeltaError, ParameterError
+from delta_description.validation import check_non_negative
 from delta_sim.hardware import protocol as P
 from delta_sim.plant import DeltaPlant
 
@@ -64,9 +65,6 @@ class LinkFaults:
     duplicate_rate: float = 0.0
     latency_s: float = 0.0
 
-    def active(self) -> bool:
-        return bool(self.bit_flip_rate or self.drop_rate or self.duplicate_rate or self.latency_s)
-
 
 class PtyLink:
     """Two pseudo-terminals and a relay between their masters (see the module docstring).
@@ -83,8 +81,6 @@ class PtyLink:
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
         self._pending: dict[str, deque[tuple[float, bytes]]] = {"to_driver": deque(), "to_pc": deque()}
-        self.bytes_relayed = {"to_driver": 0, "to_pc": 0}
-        self.bytes_lost = {"to_driver": 0, "to_pc": 0}
         # Driver side: opened once, never unplugged.
         self._drv_master, self._drv_slave = os.openpty()
         tty.setraw(self._drv_slave)
@@ -141,9 +137,7 @@ class PtyLink:
             for k, v in kw.items():
                 if not hasattr(self.faults[d], k):
                     raise ParameterError(f"unknown link fault {k!r}; known: {list(vars(LinkFaults()))}")
-                if not (math.isfinite(v) and v >= 0.0):
-                    raise ParameterError(f"link fault {k} must be finite and >= 0, got {v!r}")
-                setattr(self.faults[d], k, float(v))
+                setattr(self.faults[d], k, check_non_negative(f"link fault {k}", v))
 
     def close(self) -> None:
         self._running = False
@@ -169,24 +163,18 @@ class PtyLink:
                 out.append(b)
         return bytes(out)
 
-    def _write(self, direction: str, fd: int | None, data: bytes) -> None:
+    def _write(self, fd: int | None, data: bytes) -> None:
+        """Pass ``data`` on; bytes nobody can take (unplugged, buffer full) are lost, as on a wire."""
         if fd is None:
-            self.bytes_lost[direction] += len(data)
             return
-        try:
-            n = os.write(fd, data)
-            self.bytes_relayed[direction] += n
-            self.bytes_lost[direction] += len(data) - n
-        except (BlockingIOError, OSError):  # nobody reading (buffer full) or the device is gone
-            self.bytes_lost[direction] += len(data)
+        with contextlib.suppress(BlockingIOError, OSError):
+            os.write(fd, data)
 
     def _relay(self) -> None:
-        pc_quiet_until = 0.0  # no PC side open (EIO / EOF on its master): do not poll it until then
         while self._running:
             with self._lock:
                 pc = self._pc_master
-            poll_pc = pc is not None and time.monotonic() >= pc_quiet_until
-            fds = [self._drv_master] + ([pc] if poll_pc and pc is not None else [])
+            fds = [self._drv_master] + ([pc] if pc is not None else [])
             now = time.monotonic()
             wait = 0.02
             for q in self._pending.values():
@@ -199,15 +187,9 @@ class PtyLink:
             for fd in ready:
                 try:
                     data = os.read(fd, 4096)
-                except BlockingIOError:
+                except (BlockingIOError, OSError):
                     continue
-                except OSError:
-                    data = b""
                 if not data:
-                    # the master of a pty nobody has open reads EIO/EOF at once, forever: without
-                    # this pause the relay spun a core (50 %, and all of one under SCHED_FIFO)
-                    if fd == pc:
-                        pc_quiet_until = time.monotonic() + 0.005
                     continue
                 direction = "to_driver" if fd == pc else "to_pc"
                 f = self.faults[direction]
@@ -215,14 +197,14 @@ class PtyLink:
                 if f.latency_s > 0.0 or self._pending[direction]:
                     self._pending[direction].append((time.monotonic() + f.latency_s, data))
                 else:
-                    self._write(direction, self._drv_master if direction == "to_driver" else pc, data)
+                    self._write(self._drv_master if direction == "to_driver" else pc, data)
             now = time.monotonic()
             for direction, q in self._pending.items():
                 while q and q[0][0] <= now:
                     _, data = q.popleft()
                     with self._lock:
                         pc = self._pc_master
-                    self._write(direction, self._drv_master if direction == "to_driver" else pc, data)
+                    self._write(self._drv_master if direction == "to_driver" else pc, data)
 
 
 @dataclass

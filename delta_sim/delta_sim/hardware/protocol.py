@@ -19,8 +19,9 @@ raises on input bytes. :class:`SequenceFilter` drops repeated and out-of-order f
 
 from __future__ import annotations
 
+import binascii
 import struct
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, ClassVar
 
@@ -35,7 +36,6 @@ MAX_PAYLOAD = 64
 #: delimiter), bytes.
 MAX_FRAME = HEADER.size + MAX_PAYLOAD + CRC.size
 MAX_ENCODED = MAX_FRAME + 1
-DELIMITER = 0
 
 #: Fixed-point scales. Duty is Q15 (32767 = +100 %), currents mA, voltages mV.
 DUTY_SCALE = 32767
@@ -115,25 +115,10 @@ def flag_names(flags: int, names: dict[int, str]) -> list[str]:
 
 
 # ----- CRC and COBS --------------------------------------------------------------------------
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-        table.append(crc)
-    return tuple(table)
-
-
-_CRC_TABLE = _crc_table()
-
-
 def crc16(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE of ``data`` (``crc16(b"123456789") == 0x29B1``)."""
-    t = _CRC_TABLE
-    for b in bytes(data):
-        crc = ((crc << 8) & 0xFFFF) ^ t[(crc >> 8) ^ b]
-    return crc
+    """CRC-16/CCITT-FALSE of ``data`` (``crc16(b"123456789") == 0x29B1``): the standard library's
+    ``binascii.crc_hqx`` (poly 0x1021, MSB first) started at 0xFFFF, in C."""
+    return binascii.crc_hqx(data, crc)
 
 
 def cobs_encode(data: bytes) -> bytes:
@@ -436,9 +421,6 @@ class ParserStats:
         return (self.cobs_errors + self.short + self.oversized + self.crc_errors + self.bad_version
                 + self.unknown_type + self.bad_length + self.bad_value)
 
-    def as_dict(self) -> dict[str, int]:
-        return {f.name: getattr(self, f.name) for f in fields(self)} | {"dropped": self.dropped}
-
 
 @dataclass
 class FrameParser:
@@ -550,7 +532,7 @@ class SequenceFilter:
 
 
 __all__ = [
-    "CRC", "DELIMITER", "DUTY_SCALE", "HEADER", "MAX_ENCODED", "MAX_FRAME", "MAX_PAYLOAD", "MESSAGE_CLASSES",
+    "CRC", "DUTY_SCALE", "HEADER", "MAX_ENCODED", "MAX_FRAME", "MAX_PAYLOAD", "MESSAGE_CLASSES",
     "N_MOTORS", "PAYLOAD_SIZES", "PROTOCOL_VERSION", "Command", "CommandMode", "Config", "ConfigAck",
     "DriverState", "Enable", "FrameParser", "GlobalFlag", "Message", "MotorFlag", "MotorStatus", "MsgType",
     "ParserStats", "Ping", "Pong", "ProtocolError", "SequenceFilter", "Status", "WatchdogAction", "cobs_decode",

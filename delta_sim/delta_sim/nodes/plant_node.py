@@ -67,7 +67,7 @@ from delta_description.ros.convert import (
     time_msg,
 )
 from delta_description.ros.params import ParamSpec, declare_parameters, load_defaults
-from delta_description.ros.run import run_node
+from delta_description.ros.run import apply_realtime_priority, run_node
 from delta_kinematics import DeltaKinematics
 from delta_sim.backend import JointBackend, JointSample
 from delta_sim.hold import HoldLaw
@@ -159,9 +159,6 @@ def make_backend(node: Node, p: dict[str, Any], robot: Any) -> JointBackend:
     if p["time_mode"] != "realtime":
         raise ParameterError(f"{NODE_NAME}: backend 'serial' runs in real time only: time_mode must be 'realtime', "
                              f"got {p['time_mode']!r}")
-    if any(d not in (1.0, -1.0) for d in p["joint_direction"]):
-        raise ParameterError(f"{NODE_NAME}: parameter 'joint_direction' = {p['joint_direction']!r}: each must be "
-                             "+1 or -1")
     if p["start_paused"]:
         raise ParameterError(f"{NODE_NAME}: backend 'serial' cannot start paused (the robot is real)")
     cfg = SerialConfig(
@@ -226,11 +223,8 @@ class PlantNode(Node):
         self.kin = DeltaKinematics.from_robot(robot)
         self.serial = p["backend"] == "serial"
         self.loop: Any = load_control_loop(p) if p["controller"] else None
-        if p["realtime_priority"] and p["time_mode"] == "realtime":
-            from delta_description.realtime import set_realtime_priority
-
-            # before the backend starts its threads: they inherit the policy
-            self.get_logger().info(f"scheduling: {set_realtime_priority(p['realtime_priority'])}")
+        if p["time_mode"] == "realtime":  # before the backend starts its threads: they inherit it
+            apply_realtime_priority(self, p["realtime_priority"])
         self.plant: Any = make_backend(self, p, robot)
         try:
             self.sample: JointSample = self.plant.reset(np.asarray(p["initial_position_rad"]))
@@ -265,7 +259,7 @@ class PlantNode(Node):
         self.pub_ee = self.create_publisher(PointStamped, ifc.EE_POSITION, ifc.CONTROL_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, 10)
         self.pub_clock = self.create_publisher(Clock, ifc.CLOCK, ifc.CONTROL_QOS) if self.lockstep else None
-        topic = ifc.JOINT_COMMAND if p["actuation"] == "torque" else ifc.MOTOR_COMMAND
+        topic = ifc.command_topic(p["actuation"])
         if self.loop is None:
             self.create_subscription(JointState, topic, self._on_command,
                                      ifc.CONTROL_QOS if self.lockstep else ifc.LATEST_QOS)
@@ -502,11 +496,7 @@ class PlantNode(Node):
             command = self.last_command
         else:
             self._enter_hold(s.position_rad, now)
-            if self.plant.mode == "torque":
-                command = self.hold.torque(self.plant.dynamics, self.theta_hold, s.position_rad, s.velocity_rad_s)
-            else:
-                command = self.hold.voltage(self.plant.dynamics, self.plant.motor, self.theta_hold,
-                                            s.position_rad, s.velocity_rad_s)
+            command = self._hold_command()
         # A stalled VM can delay a tick by ~0.1 s: integrate the real elapsed time, capped at 0.2 s.
         if self._step(command, min(dt, 0.2)):
             self.k += 1
@@ -530,7 +520,6 @@ class PlantNode(Node):
 
     def _serial_tick(self) -> None:
         """A new STATUS from the drivers: publish it; hold if the controller is silent."""
-        samples = self.plant.drain()
         if self.loop is not None:  # the reader thread already answered each sample
             published = False
             while self.loop_out:
@@ -545,6 +534,7 @@ class PlantNode(Node):
                 self._enter_hold(self.sample.position_rad, now)
                 self._serial_step(self._hold_command(), now)
             return
+        samples = self.plant.drain()
         if not samples:
             return
         now = time.monotonic()
