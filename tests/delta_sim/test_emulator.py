@@ -97,8 +97,11 @@ def test_homing_finds_the_offsets_with_a_reversed_joint() -> None:
         try:
             s = b.reset(START)
             assert b.referenced
-            # offsets = the true angle at zero counts, to about two encoder counts
-            np.testing.assert_allclose(b.offset_rad, emu.encoder_offset_rad(), atol=3e-4)
+            # offsets = the true angle at zero counts: the counts come with the first STATUS after
+            # the switch trips, up to one status period late at the slow approach speed (0.08 rad/s
+            # x 2 ms = 1.6e-4 rad, more when a loaded machine delays the emulator's STATUS: 3.1e-4
+            # was measured in a full CI run) plus an encoder count (1e-4 rad)
+            np.testing.assert_allclose(b.offset_rad, emu.encoder_offset_rad(), atol=6e-4)
             np.testing.assert_allclose(s.position_rad, emu.true_theta(), atol=4e-4)
             np.testing.assert_allclose(s.position_rad, START, atol=3e-3)  # moved to the start pose
             assert b.health().level == 0 and b.can_command()
