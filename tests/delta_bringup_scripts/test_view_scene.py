@@ -1,0 +1,110 @@
+"""The drawn robot (view.figure) and its Foxglove scene (view.scene): geometry checked against the
+kinematics; the loop closures hold to arithmetic precision (1e-9 m), nothing looser is physical."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from delta_bringup_scripts.view.figure import (
+    SIDES,
+    joint_transforms,
+    quat_mul,
+    robot_figure,
+    urdf_joint_values,
+    workspace_outline,
+)
+from delta_bringup_scripts.view.scene import frame_transforms, scene_update, trails_update
+from delta_description import Robot
+from delta_description.errors import InputError, UnreachableError
+from delta_kinematics import DeltaKinematics
+from delta_kinematics.workspace import workspace_mask
+
+TOL_M = 1e-9
+
+
+def _poses(robot: Robot, rng: np.random.Generator, n: int = 30) -> np.ndarray:
+    kin = DeltaKinematics.from_robot(robot)
+    lim = robot.limits
+    theta = rng.uniform(lim.joint_min_rad + 0.2, lim.joint_max_rad - 0.2, size=(n, 3))
+    ok = np.isfinite(kin.forward(theta, strict=False)).all(axis=1)
+    assert ok.sum() >= n // 2
+    out: np.ndarray = theta[ok]
+    return out
+
+
+def test_figure_links_have_their_lengths_and_rods_close_the_loops(robot: Robot, rng: np.random.Generator) -> None:
+    g = robot.geometry
+    kin = DeltaKinematics.from_robot(robot)
+    phi = np.arange(3) * 2 * np.pi / 3
+    axis_y = np.stack((-np.sin(phi), np.cos(phi), np.zeros(3)), axis=1)
+    for th in _poses(robot, rng):
+        fig = robot_figure(robot, th)
+        np.testing.assert_allclose(fig.tool, kin.forward(th), atol=TOL_M)
+        np.testing.assert_allclose(np.linalg.norm(fig.elbows - fig.shoulders, axis=1), g.upper_arm_length, atol=TOL_M)
+        for j, (_, sign) in enumerate(SIDES):
+            rod = fig.rods[:, j]
+            np.testing.assert_allclose(np.linalg.norm(rod[:, 1] - rod[:, 0], axis=1), g.forearm_length, atol=TOL_M)
+            # the rod driven by the passive angles ends at its platform attachment: the loop closes
+            np.testing.assert_allclose(rod[:, 1], fig.platform_joints + sign * g.forearm_rod_spacing / 2 * axis_y,
+                                       atol=TOL_M)
+
+
+def _compose(robot: Robot, th: np.ndarray) -> dict[str, np.ndarray]:
+    """Position of every URDF link in base_link, chaining the joint transforms."""
+    fig = robot_figure(robot, th)
+    pose: dict[str, tuple[np.ndarray, np.ndarray]] = {"base_link": (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))}
+    for parent, child, t, q in joint_transforms(robot, urdf_joint_values(fig)):
+        pt, pq = pose[parent]
+        v = np.array([*t, 0.0])
+        conj = pq * np.array([-1, -1, -1, 1])
+        pose[child] = (pt + quat_mul(quat_mul(pq, v), conj)[:3], quat_mul(pq, q))
+    return {k: v[0] for k, v in pose.items()}
+
+
+def test_urdf_transforms_put_every_link_where_the_figure_is(robot: Robot, rng: np.random.Generator) -> None:
+    for th in _poses(robot, rng, 10):
+        fig = robot_figure(robot, th)
+        at = _compose(robot, th)
+        np.testing.assert_allclose(at["tool"], fig.tool, atol=TOL_M)
+        np.testing.assert_allclose(at["platform"], fig.platform, atol=TOL_M)
+        for i in range(3):
+            np.testing.assert_allclose(at[f"upper_arm_{i + 1}"], fig.shoulders[i], atol=TOL_M)
+            for j, (side, _) in enumerate(SIDES):
+                np.testing.assert_allclose(at[f"forearm_{i + 1}_{side}_end"], fig.rods[i, j, 1], atol=TOL_M)
+                np.testing.assert_allclose(at[f"platform_joint_{i + 1}_{side}"], fig.rods[i, j, 1], atol=TOL_M)
+
+
+def test_workspace_outline_is_the_boundary(thesis_robot: Robot) -> None:
+    kin = DeltaKinematics.from_robot(thesis_robot)
+    loops = workspace_outline(thesis_robot)
+    assert len(loops) >= 3
+    for loop in loops:
+        r = np.linalg.norm(loop[:, :2], axis=1, keepdims=True)
+        radial = np.concatenate((loop[:, :2] / r, np.zeros((len(loop), 1))), axis=1)
+        assert workspace_mask(kin, loop).all()  # on the inside of the bisection
+        assert not workspace_mask(kin, loop + 2e-4 * radial).any()  # 0.2 mm out: outside (bisection to 0.1 mm)
+
+
+def test_scene_refuses_bad_input_and_encodes(thesis_robot: Robot) -> None:
+    th = np.array([0.5, 0.5, 0.5])
+    with pytest.raises(InputError, match="not finite"):
+        scene_update(thesis_robot, [np.nan, 0.5, 0.5])
+    with pytest.raises(InputError, match="3 numbers"):
+        scene_update(thesis_robot, [0.5, 0.5])
+    with pytest.raises(InputError, match="goal"):
+        scene_update(thesis_robot, th, goal=[0.0, np.inf, -0.7])
+    with pytest.raises(InputError, match=">= 0 ns"):
+        scene_update(thesis_robot, th, stamp_ns=-1)
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        scene_update(thesis_robot, th, desired_trail=[1.0, 2.0, 3.0])
+    with pytest.raises(UnreachableError):
+        frame_transforms(thesis_robot, [3.0, 0.0, 0.0])  # the spheres miss by 0.61 m
+    trail = np.stack((np.linspace(-0.1, 0.1, 50), np.zeros(50), np.full(50, -0.7)), axis=1)
+    bare = scene_update(thesis_robot, th, stamp_ns=5).encode()
+    full = scene_update(thesis_robot, th, stamp_ns=5, desired_trail=trail, measured_trail=trail,
+                        goal=[0.0, 0.0, -0.7], workspace=True).encode()
+    # every trail point is 3 doubles on the wire (protobuf: 3 x 9 bytes + framing)
+    assert len(full) - len(bare) > 2 * 50 * 27
+    assert len(trails_update(desired_trail=trail).encode()) > 50 * 27
+    assert len(frame_transforms(thesis_robot, th, stamp_ns=5).encode()) > 0
