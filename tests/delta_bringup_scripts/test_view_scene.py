@@ -100,7 +100,7 @@ def test_scene_refuses_bad_input_and_encodes(thesis_robot: Robot) -> None:
         scene_update(thesis_robot, th, desired_trail=[1.0, 2.0, 3.0])
     with pytest.raises(UnreachableError):
         frame_transforms(thesis_robot, [3.0, 0.0, 0.0])  # the spheres miss by 0.61 m
-    trail = np.stack((np.linspace(-0.1, 0.1, 50), np.zeros(50), np.full(50, -0.7)), axis=1)
+    trail = np.stack((np.linspace(0.01, 0.1, 50), np.full(50, 0.02), np.full(50, -0.7)), axis=1)  # proto3 omits zeros
     bare = scene_update(thesis_robot, th, stamp_ns=5).encode()
     full = scene_update(thesis_robot, th, stamp_ns=5, desired_trail=trail, measured_trail=trail,
                         goal=[0.0, 0.0, -0.7], workspace=True).encode()
