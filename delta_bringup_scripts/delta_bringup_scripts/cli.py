@@ -38,6 +38,7 @@ COMMANDS: dict[str, str] = {
     "circle": "circle",
     "pick-place": "pick_place",
     "home": "home",
+    "stop": "stop",
     "record": "record",
     "replay": "replay",
     "analyze": "analyze",

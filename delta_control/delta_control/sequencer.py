@@ -12,6 +12,12 @@ without DDS. Time is the integer control tick ``k`` (``t_k = k dt``).
   (bounded queue, ``max_queue``); :meth:`stop` drops every queued motion that has not started and
   lets the running one finish (motions here are rest-to-rest, so cutting one short would be a
   velocity jump).
+* A **preempting** goal (``submit_goal(..., preempt=True)``) replaces the running motion and the
+  queue at the next tick: a jerk-limited online trajectory (:mod:`delta_control.trajectory.online`,
+  ruckig) from the set-point's position, velocity and acceleration at that tick, so the stream
+  stays continuous in all three. :meth:`halt` is the fastest jerk-limited stop from the state at
+  the next tick, then a hold. A preempting goal that fails any check is refused and the running
+  motion goes on unchanged.
 * Between motions the set-point holds the last position (zero velocity and acceleration).
 * :meth:`setpoints` returns the sample at tick ``k`` and a preview of the next ``preview``
   ticks for predictive controllers; the preview runs across queued motions.
@@ -33,6 +39,7 @@ import numpy as np
 from delta_control.trajectory.base import Trajectory, TrajectorySamples
 from delta_control.trajectory.cartesian import CircleTrajectory, LinearMove, PickPlaceCycle
 from delta_control.trajectory.feasibility import plan
+from delta_control.trajectory.online import CartesianState, OnlinePlanner
 from delta_description import Robot
 from delta_description.errors import DeltaError, InputError, LimitError, ParameterError
 from delta_description.validation import FloatArray, check_finite, check_positive
@@ -134,6 +141,7 @@ class MotionSequencer:
         p0 = self._check_point(start_position, "start position")
         self.hold_position: FloatArray = p0
         self.queue: deque[Segment] = deque()
+        self.online = OnlinePlanner(robot, kinematics, dt, dynamics)
 
     # ----- requests --------------------------------------------------------------------------
     def _check_point(self, p: Any, what: str) -> FloatArray:
@@ -195,8 +203,11 @@ class MotionSequencer:
                 t = min(t * 1.5, self.settings.max_move_s)
         return self._enqueue(name, LinearMove(start, goal, t), k_now)  # raises the binding limit
 
-    def submit_goal(self, goal: Any, k_now: int, duration_s: float | None = None) -> str:
+    def submit_goal(self, goal: Any, k_now: int, duration_s: float | None = None, preempt: bool = False) -> str:
         """Queue a straight move to ``goal`` (m, base frame). Returns a one-line description.
+
+        With ``preempt`` the goal replaces the running motion and the queue from tick ``k_now + 1``
+        (:meth:`preempt_goal`).
 
         Raises:
             InputError: non-finite goal, duration not in (0, ``max_move_s``]. UnreachableError: outside the workspace
@@ -204,6 +215,8 @@ class MotionSequencer:
             satisfies the limits (or the given one does not).
         """
         g = self._check_point(goal, "goal")
+        if preempt:
+            return self.preempt_goal(g, k_now, duration_s)
         seg = self._plan_line("target", g, duration_s, k_now)
         if seg is None:
             return f"already at {np.round(g, 4).tolist()} m"
@@ -236,6 +249,86 @@ class MotionSequencer:
             raise
         lead = "" if approach is None else f"approach {(len(approach.samples) - 1) * self.dt:.3f} s, then "
         return f"{name}: {lead}{(len(seg.samples) - 1) * self.dt:.3f} s from t = {seg.start_k * self.dt:.3f} s"
+
+    # ----- replacing the running motion --------------------------------------------------------
+    def state_at(self, k: int) -> CartesianState:
+        """The set-point's tool position, velocity and acceleration at tick ``k``."""
+        p, v, a = self.setpoints(k, 0)
+        return CartesianState(p[0], v[0], a[0])
+
+    def _replace_from(self, k_switch: int, seg: Segment | None) -> int:
+        """From tick ``k_switch`` on, play ``seg`` (or hold) instead of what was planned: the
+        running motion keeps its samples before ``k_switch``, later motions are dropped.
+        Returns how many motions were dropped or cut."""
+        self._advance(k_switch)
+        kept: deque[Segment] = deque()
+        changed = 0
+        for old in self.queue:
+            if old.start_k >= k_switch:
+                changed += 1
+            elif old.end_k >= k_switch:  # running at the switch: keep what comes before it
+                n = k_switch - old.start_k
+                s = old.samples
+                cut = TrajectorySamples(*(getattr(s, f)[:n] for f in (
+                    "t", "joint_position", "joint_velocity", "joint_acceleration", "cartesian_position",
+                    "cartesian_velocity", "cartesian_acceleration")))
+                kept.append(Segment(old.name, cut, old.start_k))
+                changed += 1
+            else:
+                kept.append(old)
+        if seg is not None:
+            kept.append(seg)
+        self.queue = kept
+        return changed
+
+    def preempt_goal(self, goal: Any, k_now: int, duration_s: float | None = None) -> str:
+        """Replace the running motion and the queue with the fastest jerk-limited trajectory (at
+        least ``duration_s`` long, if given) from the set-point's state at tick ``k_now + 1`` to
+        rest at ``goal``. On any refusal nothing changes.
+
+        Raises:
+            InputError: a bad goal or duration. UnreachableError / LimitError / SingularityError:
+                the trajectory fails a check (which limit, where, by how much).
+        """
+        g = self._check_point(goal, "goal")
+        if duration_s is not None and not (math.isfinite(duration_s) and 0.0 < duration_s <= self.settings.max_move_s):
+            raise InputError(f"duration of a preempting target must be in (0, {self.settings.max_move_s:g}] s, "
+                             f"got {duration_s!r}")
+        k_switch = k_now + 1
+        start = self.state_at(k_switch)
+        if float(np.linalg.norm(g - start.position)) < 1e-9 and start.speed == 0.0 \
+                and not np.any(start.acceleration):
+            self._replace_from(k_switch, None)
+            return f"already at {np.round(g, 4).tolist()} m (queue cleared)"
+        try:
+            online = self.online.plan(start, g, minimum_duration_s=duration_s)
+        except DeltaError as exc:
+            raise type(exc)(f"preempting target {np.round(g, 4).tolist()} m from the state at t = "
+                            f"{k_switch * self.dt:.3f} s (p = {np.round(start.position, 4).tolist()} m, v = "
+                            f"{np.round(start.velocity, 3).tolist()} m/s): {exc}") from exc
+        changed = self._replace_from(k_switch, Segment("target (now)", online.samples, k_switch))
+        return (f"target {np.round(g, 4).tolist()} m now: from t = {k_switch * self.dt:.3f} s at "
+                f"{start.speed:.3f} m/s, {online.trajectory.duration:.3f} s jerk-limited, "
+                f"{changed} motion(s) replaced")
+
+    def halt(self, k_now: int) -> str:
+        """The fastest jerk-limited stop from the set-point's state at tick ``k_now + 1``, then
+        hold there; every queued motion is dropped. Returns a one-line description.
+
+        Raises:
+            UnreachableError / LimitError / SingularityError: the stop itself fails a check (the
+                motion then goes on unchanged).
+        """
+        k_switch = k_now + 1
+        start = self.state_at(k_switch)
+        if start.speed == 0.0 and not np.any(start.acceleration):
+            dropped = self._replace_from(k_switch, None)
+            return f"stop: at rest at {np.round(start.position, 4).tolist()} m, {dropped} motion(s) dropped"
+        online = self.online.plan(start, stop=True)
+        dropped = self._replace_from(k_switch, Segment("stop", online.samples, k_switch))
+        return (f"stop: from {start.speed:.3f} m/s at t = {k_switch * self.dt:.3f} s in "
+                f"{online.trajectory.duration:.3f} s, holding at "
+                f"{np.round(online.trajectory.end.position, 4).tolist()} m, {dropped} motion(s) dropped or cut")
 
     def stop(self, k_now: int) -> int:
         """Drop the motions that have not started by tick ``k_now``; returns how many."""

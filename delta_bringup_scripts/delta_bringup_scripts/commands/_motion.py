@@ -1,4 +1,4 @@
-"""Shared client side of ``delta target``, ``delta circle``, ``delta pick-place``, ``delta home``.
+"""Shared client side of ``delta target``, ``delta circle``, ``delta pick-place``, ``delta home``, ``delta stop``.
 
 The client publishes a request to the running suite, waits for the trajectory node's verdict on
 ``/delta/motion_status`` (``accepted #n: ...`` or ``rejected #n: ...``) and then, unless
@@ -177,6 +177,7 @@ class MotionClient:
         n.create_subscription(MultiDOFJointTrajectory, ifc.CARTESIAN_SETPOINT, on_desired, ifc.CONTROL_QOS)
         self.pub_target = n.create_publisher(Point, ifc.TARGET, ifc.GOAL_QOS)
         self.pub_timed = n.create_publisher(MultiDOFJointTrajectory, ifc.TARGET_TIMED, ifc.GOAL_QOS)
+        self.pub_preempt = n.create_publisher(MultiDOFJointTrajectory, ifc.TARGET_PREEMPT, ifc.GOAL_QOS)
         self.pub_motion = n.create_publisher(String, ifc.MOTION, ifc.GOAL_QOS)
 
     def close(self) -> None:

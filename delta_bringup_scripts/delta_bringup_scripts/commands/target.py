@@ -26,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("z", type=float)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="duration of the move, s, at most 60 (default: timed automatically within the limits)")
+    parser.add_argument("--now", action="store_true",
+                        help="replace the current motion at once (jerk-limited from the current set-point state, "
+                             "queued motions dropped) instead of queueing behind it; refused, with the robot keeping "
+                             "its course, when the new trajectory breaks a limit")
     add_robot_argument(parser)
     add_wait_arguments(parser, default_timeout_s=120.0)
 
@@ -55,12 +59,12 @@ def run(args: argparse.Namespace) -> int:
     client = MotionClient(args.connect_timeout)
     try:
         t0 = time.monotonic()
-        if args.duration is None:
+        if args.duration is None and not args.now:
             ok, text = client.send(client.pub_target, Point(x=args.x, y=args.y, z=args.z), args.timeout)
-        else:
+        else:  # duration 0 = automatic (--now: as fast as the limits allow)
             msg = cartesian_setpoint_msg(0, 0, goal, np.zeros(3), np.zeros(3))
-            msg.points[0].time_from_start = duration_msg(round(args.duration * 1e9))
-            ok, text = client.send(client.pub_timed, msg, args.timeout)
+            msg.points[0].time_from_start = duration_msg(round((args.duration or 0.0) * 1e9))
+            ok, text = client.send(client.pub_preempt if args.now else client.pub_timed, msg, args.timeout)
         print(f"delta target: {text}", flush=True)
         if not ok:
             return EXIT_REJECTED

@@ -7,7 +7,11 @@ Inputs:
 * ``/delta/target_timed`` (``trajectory_msgs/MultiDOFJointTrajectory``): a goal with its
   duration (first point's translation and ``time_from_start``), as ``delta target --duration``
   sends it;
-* ``/delta/motion`` (``std_msgs/String``): ``home``, ``circle``, ``pick-place`` or ``stop``.
+* ``/delta/target_preempt`` (same layout as ``/delta/target_timed``; duration 0 = as fast as the
+  limits allow): a goal that replaces the running motion and the queue at once, jerk-limited from
+  the set-point's state (``delta target --now``);
+* ``/delta/motion`` (``std_msgs/String``): ``home``, ``circle``, ``pick-place`` or ``stop`` (the
+  fastest jerk-limited stop, then hold; queued motions dropped).
 
 Every request is planned and checked at once (:class:`delta_control.sequencer.MotionSequencer`):
 a NaN/inf, unreachable or infeasible one is rejected, logged and reported on
@@ -151,6 +155,7 @@ class TrajectoryNode(Node):
         self.pub_status = self.create_publisher(String, ifc.MOTION_STATUS, ifc.LATCHED_QOS)
         self.create_subscription(Point, ifc.TARGET, self._on_target, ifc.GOAL_QOS)
         self.create_subscription(MultiDOFJointTrajectory, ifc.TARGET_TIMED, self._on_target_timed, ifc.GOAL_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, ifc.TARGET_PREEMPT, self._on_target_preempt, ifc.GOAL_QOS)
         self.create_subscription(String, ifc.MOTION, self._on_motion, ifc.GOAL_QOS)
         self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self._on_diagnostics, 10)
         if self.lockstep:
@@ -220,12 +225,33 @@ class TrajectoryNode(Node):
         self._submit(f"target {goal.tolist()} in {duration:g} s",
                      lambda s, k: s.submit_goal(goal, k, duration_s=duration if duration > 0 else None))
 
+    def _on_target_preempt(self, msg: MultiDOFJointTrajectory) -> None:
+        try:
+            _, offsets, p, _, _ = cartesian_setpoint_arrays(msg)
+        except InputError as exc:
+            self.requests += 1
+            self._reject(self.requests, "preempting target", str(exc))
+            return
+        goal, duration = p[0], offsets[0] * 1e-9
+        self._submit(f"target {goal.tolist()} now",
+                     lambda s, k: s.submit_goal(goal, k, duration_s=duration if duration > 0 else None, preempt=True))
+
     def _on_motion(self, msg: String) -> None:
         name = msg.data.strip()
-        if name == "stop":
+        if name == "stop":  # the fastest jerk-limited stop (even while the loop is stalled: it only slows)
             self.requests += 1
-            dropped = 0 if self.sequencer is None else self.sequencer.stop(max(self.last_published_k, 0))
-            self._status(f"accepted #{self.requests}: stop: {dropped} queued motion(s) dropped")
+            n = self.requests
+            if self.sequencer is None:
+                self._reject(n, "stop", "the node is playing a scenario")
+                return
+            try:
+                desc = self.sequencer.halt(max(self.last_published_k, 0))
+            except DeltaError as exc:
+                self._reject(n, "stop", str(exc))
+                return
+            self.was_idle = False
+            self.get_logger().info(f"accepted #{n}: {desc}")
+            self._status(f"accepted #{n}: {desc}")
             return
         if name not in MOTIONS:
             self.requests += 1

@@ -11,6 +11,9 @@ TARGET = "/delta/target"
 #: Cartesian goal with a duration: trajectory_msgs/MultiDOFJointTrajectory, first point's
 #: translation (m) and time_from_start (the move's duration; 0 = automatic).
 TARGET_TIMED = "/delta/target_timed"
+#: Preempting Cartesian goal: replaces the running motion at once (jerk-limited, from the current
+#: set-point state); same layout as TARGET_TIMED (time_from_start 0 = as fast as the limits allow).
+TARGET_PREEMPT = "/delta/target_preempt"
 #: Named motion request ("circle", "pick-place", "home", "stop"), std_msgs/String.
 MOTION = "/delta/motion"
 #: Desired end-effector path sample (+ preview), trajectory_msgs/MultiDOFJointTrajectory.
