@@ -1,0 +1,485 @@
+"""The live view: a Foxglove WebSocket server (``foxglove-sdk``) on the running suite.
+
+Forwarding: every ``/delta/...`` topic and ``/diagnostics`` (as ``foxglove_bridge`` does) goes to
+the clients as the raw CDR bytes that came off the wire, on a channel with the topic's ROS 2
+schema (encoding ``ros2msg``, the ``.msg`` definition with its dependencies, as rosbag2 stores it:
+:func:`delta_bringup_scripts.bag.schema.message_type`) and message encoding ``cdr``, logged at
+the receive time. Subscriptions are raw (no Python message is built) and made as the recorder
+makes them (the suite's topics at once, a graph re-scan every second for others).
+
+Scene: :data:`~.scene.SCENE_TOPIC` (``foxglove.SceneUpdate``: the robot from the newest measured
+joint angles, forward kinematics and the passive angles, the current goal, optionally the
+workspace boundary) and :data:`~.scene.TRANSFORMS_TOPIC` (``foxglove.FrameTransforms``, every URDF
+joint) at ``scene_rate_hz`` (30), :data:`~.scene.TRAILS_TOPIC` (desired and measured tool paths)
+at ``trail_rate_hz`` (5); ``/robot_description`` (``std_msgs/msg/String``, the URDF ``delta
+urdf`` prints) every 2 s and when a client subscribes, also served as the asset
+``package://delta_description/urdf/<robot>.urdf``. For RViz, the same robot as
+``visualization_msgs/MarkerArray`` on ``/delta/robot_markers`` (published only while someone
+subscribes).
+
+Clients: publishing on ``/delta/target`` and ``/delta/motion`` (:mod:`.client_input`: the checks
+of ``delta target``; a refused request is a server status message of level error and a line
+``refused by delta view: ...`` on ``/delta/motion_status``); services ``/delta/view/home``,
+``/delta/view/circle``, ``/delta/view/pick_place``, ``/delta/view/stop`` (``std_srvs/srv/Trigger``,
+CDR) send that motion. The trajectory node's own rejections are also shown as status messages.
+
+Cost and slow clients: one thread, one wait set of the raw subscriptions (no executor), messages
+taken in batches; the control streams are subscribed best effort (the suite's publishers never
+wait for the view); a frame that falls behind is skipped, not made up; each client has a backlog of
+``backlog`` messages in the SDK, the oldest dropped when it is full (``docs/benchmarks.md``, view).
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import foxglove
+from foxglove import Capability, Channel, Context, Schema, StatusLevel
+from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
+from foxglove.websocket import ServerListener
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+
+from delta_bringup_scripts.bag.recorder_node import known_topics, message_class, request_for, selected
+from delta_bringup_scripts.view import scene as sc
+from delta_bringup_scripts.view.client_input import MOTIONS, client_request
+from delta_bringup_scripts.view.figure import robot_figure
+from delta_bringup_scripts.view.state import ViewState
+from delta_description import Robot, load_robot
+from delta_description.errors import DeltaError, InputError
+
+NODE_NAME = "delta_view"
+#: Topics forwarded (glob patterns).
+FORWARDED: tuple[str, ...] = ("/delta/*", "/diagnostics")
+MARKERS_TOPIC = "/delta/robot_markers"
+DESCRIPTION_TOPIC = "/robot_description"
+#: Topics of the view's own making, never forwarded.
+OWN_TOPICS = frozenset({MARKERS_TOPIC})
+#: Service name -> motion.
+SERVICES: dict[str, str] = {f"/delta/view/{m.replace('-', '_')}": m for m in MOTIONS}
+#: Keep-last depth of a forwarded subscription (messages; a slow view drops the oldest).
+DEPTH = 200
+#: At most this many messages taken from one subscription per wake-up.
+BATCH = 500
+
+
+@dataclass(frozen=True)
+class ViewSettings:
+    """The view's options (validated here: the node's and ``delta view``'s flags)."""
+
+    robot: str = "thesis_delta"
+    host: str = "127.0.0.1"
+    port: int = 8765
+    scene_rate_hz: float = 30.0
+    trail_rate_hz: float = 5.0
+    trail_s: float = 10.0
+    workspace: bool = False
+    backlog: int = 256
+    markers: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.port <= 65535:
+            raise InputError(f"port must be in [0, 65535] (0 = any free port), got {self.port}")
+        if not 1.0 <= self.scene_rate_hz <= 120.0:
+            raise InputError(f"scene rate must be in [1, 120] Hz, got {self.scene_rate_hz!r}")
+        if not 0.1 <= self.trail_rate_hz <= self.scene_rate_hz:
+            raise InputError(f"trail rate must be in [0.1, scene rate {self.scene_rate_hz:g}] Hz, "
+                             f"got {self.trail_rate_hz!r}")
+        if not 0.1 <= self.trail_s <= 600.0:
+            raise InputError(f"trail length must be in [0.1, 600] s, got {self.trail_s!r}")
+        if not 8 <= self.backlog <= 100_000:
+            raise InputError(f"backlog must be in [8, 100000] messages, got {self.backlog}")
+
+
+def ros2msg_schema(type_name: str) -> Schema:
+    """The Foxglove schema of a ROS 2 message type (ros2msg text, as rosbag2 stores it)."""
+    from delta_bringup_scripts.bag.schema import message_type
+
+    return Schema(name=type_name, encoding="ros2msg", data=message_type(type_name).definition.encode())
+
+
+def _qos(kind: str) -> QoSProfile:
+    """The view's subscription QoS for a suite topic of QoS ``kind`` (recorder_node.known_topics)."""
+    if kind == "control":  # best effort: the publisher never waits for the view; a late sample is dropped
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.VOLATILE)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if kind == "latched" else DurabilityPolicy.VOLATILE)
+
+
+class _Forward:
+    """One raw subscription and its Foxglove channel (made at the first message)."""
+
+    __slots__ = ("channel", "cls", "pointer", "sub", "take", "topic", "type_name")
+
+    def __init__(self, sub: Any, cls: Any, topic: str, type_name: str) -> None:
+        self.sub, self.cls, self.topic, self.type_name = sub, cls, topic, type_name
+        self.take = sub.handle.take_message
+        self.pointer = sub.handle.pointer
+        self.channel: Channel | None = None
+
+
+class _Listener(ServerListener):
+    """Foxglove server callbacks (SDK threads): hand everything to the node's loop through a queue."""
+
+    def __init__(self, inbox: queue.SimpleQueue[tuple[str, Any]]) -> None:
+        self.inbox = inbox
+        self.channels: dict[tuple[int, int], tuple[str, str]] = {}
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        if channel.topic == DESCRIPTION_TOPIC:
+            self.inbox.put(("describe", None))
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        return None
+
+    def on_client_advertise(self, client: Any, channel: Any) -> None:
+        self.channels[(client.id, channel.id)] = (channel.topic, channel.encoding)
+
+    def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
+        self.channels.pop((client.id, client_channel_id), None)
+
+    def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
+        topic, encoding = self.channels.get((client.id, client_channel_id), ("?", "?"))
+        self.inbox.put(("publish", (topic, encoding, bytes(data))))
+
+
+class ViewNode(Node):
+    """The live view (see the module docstring). Drive it with :meth:`spin_until`."""
+
+    def __init__(self, settings: ViewSettings, **node_kwargs: Any) -> None:
+        from rclpy.parameter import Parameter
+        from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
+        from std_msgs.msg import String
+
+        node_kwargs.setdefault("start_parameter_services", False)
+        overrides = [Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM, value=False)]
+        super().__init__(NODE_NAME, parameter_overrides=overrides, **node_kwargs)
+        from delta_description.ros import interfaces as ifc
+
+        self.settings = settings
+        self.robot: Robot = load_robot(settings.robot)
+        self.state = ViewState(self.robot, settings.trail_s)
+        self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self.listener = _Listener(self.inbox)
+        self.context_fg = Context()
+        self._entries: list[_Forward] = []
+        self._by_topic: dict[str, _Forward] = {}
+        self._wait_set: Any = None
+        self.frames = 0
+        self.frames_skipped = 0
+        self.forwarded = 0
+        self._latest_state: bytes | None = None
+        self._latest_state_recv = 0
+        from delta_description.urdf import robot_urdf
+
+        self.urdf = robot_urdf(self.robot)
+        self.urdf_uri = f"package://delta_description/urdf/{self.robot.name}.urdf"
+        services = [foxglove.Service(name, schema=_TRIGGER_SCHEMA, handler=self._service_handler(motion))
+                    for name, motion in SERVICES.items()]
+        self.server = foxglove.start_server(
+            name=f"delta view ({self.robot.name})", host=settings.host, port=settings.port,
+            capabilities=[Capability.ClientPublish, Capability.Services], supported_encodings=["cdr", "json"],
+            server_listener=self.listener, services=services, asset_handler=self._asset,
+            context=self.context_fg, message_backlog_size=settings.backlog)
+        ctx = self.context_fg
+        self.scene_channel = SceneUpdateChannel(sc.SCENE_TOPIC, context=ctx)
+        self.trails_channel = SceneUpdateChannel(sc.TRAILS_TOPIC, context=ctx)
+        self.tf_channel = FrameTransformsChannel(sc.TRANSFORMS_TOPIC, context=ctx)
+        self.description_channel = Channel(DESCRIPTION_TOPIC, schema=ros2msg_schema("std_msgs/msg/String"),
+                                           message_encoding="cdr", context=ctx)
+        self._description_cdr = serialize_message(String(data=self.urdf))
+        self.pub_target = self.create_publisher(_msg("geometry_msgs/msg/Point"), ifc.TARGET, ifc.GOAL_QOS)
+        self.pub_motion = self.create_publisher(String, ifc.MOTION, ifc.GOAL_QOS)
+        self.pub_status = self.create_publisher(String, ifc.MOTION_STATUS, ifc.LATCHED_QOS)
+        self.pub_markers = None
+        if settings.markers:
+            self.pub_markers = self.create_publisher(_msg("visualization_msgs/msg/MarkerArray"), MARKERS_TOPIC, 10)
+        for topic, (type_name, kind) in known_topics().items():
+            if selected(topic, FORWARDED):
+                self._subscribe(topic, type_name, _qos(kind))
+        self.rescan()
+
+    # ----- Foxglove side ----------------------------------------------------------------------------
+    @property
+    def port(self) -> int:
+        return int(self.server.port)
+
+    def _asset(self, uri: str) -> bytes | None:
+        return self.urdf.encode() if uri == self.urdf_uri else None
+
+    def _service_handler(self, motion: str) -> Any:
+        def handle(request: Any) -> bytes:
+            from std_srvs.srv import Trigger
+
+            self.inbox.put(("motion", motion))
+            return bytes(serialize_message(Trigger.Response(
+                success=True,
+                message=f"{motion} sent to the trajectory node; its verdict follows on /delta/motion_status")))
+        return handle
+
+    def _refuse(self, why: str) -> None:
+        from std_msgs.msg import String
+
+        text = f"refused by delta view: {why}"
+        self.get_logger().warn(text)
+        self.server.publish_status(text, StatusLevel.Error, id="delta-view-refused")
+        self.pub_status.publish(String(data=text))
+
+    def _handle_inbox(self) -> None:
+        from geometry_msgs.msg import Point
+        from std_msgs.msg import String
+
+        while True:
+            try:
+                kind, item = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            if kind == "describe":
+                self.description_channel.log(self._description_cdr, log_time=time.time_ns())
+            elif kind == "motion":
+                self.pub_motion.publish(String(data=item))
+            elif kind == "publish":
+                topic, encoding, data = item
+                try:
+                    req = client_request(self.state.kin, topic, encoding, data)
+                except DeltaError as exc:
+                    self._refuse(str(exc))
+                    continue
+                if req.goal is not None:
+                    g = req.goal
+                    self.pub_target.publish(Point(x=float(g[0]), y=float(g[1]), z=float(g[2])))
+                else:
+                    self.pub_motion.publish(String(data=req.motion))
+
+    # ----- ROS side ---------------------------------------------------------------------------------
+    def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
+        cls = message_class(type_name)
+        sub = self.create_subscription(cls, topic, lambda *_: None, qos, raw=True)
+        e = _Forward(sub, cls, topic, type_name)
+        self._entries.append(e)
+        self._by_topic[topic] = e
+        self._wait_set = None
+
+    def rescan(self) -> None:
+        """Subscribe to every forwarded topic of the graph not subscribed yet (QoS as offered)."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._by_topic or topic in OWN_TOPICS or not selected(topic, FORWARDED) or len(types) != 1:
+                continue
+            offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
+            if not offered:
+                continue
+            try:
+                self._subscribe(topic, types[0], request_for(offered, DEPTH))
+            except InputError as exc:
+                self.get_logger().warn(f"not forwarding {topic}: {exc}", once=True)
+
+    def _on_message(self, e: _Forward, data: bytes, recv_ns: int) -> None:
+        from delta_description.ros import interfaces as ifc
+
+        t = e.topic
+        if t == ifc.JOINT_STATES:
+            self._latest_state, self._latest_state_recv = data, recv_ns
+        elif t == ifc.CARTESIAN_SETPOINT:
+            from delta_description.ros.convert import cartesian_setpoint_arrays
+
+            try:
+                t0, offsets, p, _, _ = cartesian_setpoint_arrays(deserialize_message(data, e.cls))
+            except DeltaError:
+                return
+            self.state.desired([int(t0 + o) for o in offsets], p)
+        elif t == ifc.MOTION_STATUS:
+            text = deserialize_message(data, e.cls).data
+            self.state.status(text)
+            if text.startswith("rejected"):
+                self.server.publish_status(text, StatusLevel.Warning, id="delta-trajectory-rejected")
+            elif text.startswith("accepted"):
+                self.server.remove_status(["delta-trajectory-rejected", "delta-view-refused"])
+
+    def _take(self, e: _Forward) -> int:
+        n = 0
+        for _ in range(BATCH):
+            got = e.take(e.cls, True)
+            if got is None:
+                break
+            data, info = got
+            recv = info["received_timestamp"] or time.time_ns()
+            if e.channel is None:
+                e.channel = Channel(e.topic, schema=ros2msg_schema(e.type_name), message_encoding="cdr",
+                                    context=self.context_fg)
+            e.channel.log(data, log_time=recv)
+            self._on_message(e, data, recv)
+            n += 1
+        self.forwarded += n
+        return n
+
+    def _wait(self, timeout_s: float) -> None:
+        if not self._entries:
+            time.sleep(timeout_s)
+            return
+        ws = self._wait_set
+        if ws is None:
+            ws = self._wait_set = _rclpy.WaitSet(len(self._entries), 0, 0, 0, 0, 0, self.context.handle)
+        ws.clear_entities()
+        for e in self._entries:
+            ws.add_subscription(e.sub.handle)
+        ws.wait(max(0, int(timeout_s * 1e9)))
+        ready = ws.get_ready_entities("subscription")
+        if ready:
+            for e in self._entries:
+                if e.pointer in ready:
+                    self._take(e)
+
+    # ----- the scene --------------------------------------------------------------------------------
+    def draw(self, now_ns: int, trails: bool) -> bool:
+        """Draw the newest joint state (scene, transforms, markers; the trails if ``trails``).
+        Returns whether there was a joint state to draw."""
+        from delta_description.ros.convert import joint_state_arrays
+
+        if self._latest_state is None:
+            return False
+        e = self._by_topic["/delta/joint_states"]
+        try:
+            stamp, theta, _, _ = joint_state_arrays(deserialize_message(self._latest_state, e.cls), need="p")
+        except DeltaError:
+            return False
+        self.state.measured(theta, stamp)
+        if self.state.theta is None:
+            return False
+        th, goal = self.state.theta, self.state.goal
+        try:
+            self.scene_channel.log(sc.scene_update(self.robot, th, stamp_ns=now_ns, goal=goal,
+                                                   workspace=self.settings.workspace), log_time=now_ns)
+            self.tf_channel.log(sc.frame_transforms(self.robot, th, stamp_ns=now_ns), log_time=now_ns)
+            if trails:
+                desired, measured = self.state.trails()
+                self.trails_channel.log(sc.trails_update(stamp_ns=now_ns, desired_trail=desired,
+                                                         measured_trail=measured), log_time=now_ns)
+            if self.pub_markers is not None and self.pub_markers.get_subscription_count() > 0:
+                from delta_bringup_scripts.view.markers import robot_markers
+
+                self.pub_markers.publish(robot_markers(self.robot, robot_figure(self.robot, th), stamp, goal))
+        except DeltaError as exc:
+            self.get_logger().warn(f"cannot draw joint angles {th.tolist()}: {exc}", throttle_duration_sec=5.0)
+            return False
+        self.frames += 1
+        return True
+
+    def spin_until(self, stop: Any) -> None:
+        """Forward, draw and serve until ``stop()`` is true."""
+        period = 1.0 / self.settings.scene_rate_hz
+        trail_every = max(1, round(self.settings.scene_rate_hz / self.settings.trail_rate_hz))
+        now = time.monotonic()
+        next_frame, next_rescan, next_describe = now, now + 1.0, now
+        k = 0
+        while not stop():
+            self._wait(min(0.05, max(0.0, next_frame - time.monotonic())))
+            self._handle_inbox()
+            now = time.monotonic()
+            if now >= next_frame:
+                self.draw(time.time_ns(), trails=k % trail_every == 0)
+                k += 1
+                next_frame += period
+                if now - next_frame > period:  # fell behind: skip the missed frames, do not make them up
+                    missed = int((now - next_frame) / period)
+                    self.frames_skipped += missed
+                    next_frame += missed * period
+            if now >= next_describe:
+                next_describe = now + 2.0
+                self.description_channel.log(self._description_cdr, log_time=time.time_ns())
+            if now >= next_rescan:
+                next_rescan = now + 1.0
+                self.rescan()
+
+    def close(self) -> None:
+        self.server.stop()
+        self.destroy_node()
+
+
+def _msg(type_name: str) -> Any:
+    return message_class(type_name)
+
+
+_TRIGGER_SCHEMA = foxglove.ServiceSchema(
+    "std_srvs/srv/Trigger",
+    request=foxglove.MessageSchema(encoding="cdr", schema=Schema(name="std_srvs/srv/Trigger_Request",
+                                                                 encoding="ros2msg", data=b"")),
+    response=foxglove.MessageSchema(encoding="cdr", schema=Schema(name="std_srvs/srv/Trigger_Response",
+                                                                  encoding="ros2msg",
+                                                                  data=b"bool success\nstring message\n")))
+
+
+def add_view_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the live view (``delta view``, ``python -m delta_bringup_scripts.view.node``)."""
+    d = ViewSettings()
+    parser.add_argument("--host", default=d.host, help=f"address to serve on (default {d.host}: this machine only)")
+    parser.add_argument("--port", type=int, default=d.port, help=f"WebSocket port (default {d.port}; 0 = any free)")
+    parser.add_argument("--scene-rate", type=float, default=d.scene_rate_hz, metavar="HZ",
+                        help=f"robot scene and transforms per second (default {d.scene_rate_hz:g})")
+    parser.add_argument("--trail", type=float, default=d.trail_s, metavar="S",
+                        help=f"robot time the tool-path trails cover, s (default {d.trail_s:g})")
+    parser.add_argument("--workspace", action="store_true", help="draw the workspace boundary")
+    parser.add_argument("--backlog", type=int, default=d.backlog, metavar="N",
+                        help=f"messages queued per client before the oldest is dropped (default {d.backlog})")
+    parser.add_argument("--no-markers", action="store_true", help=f"do not offer {MARKERS_TOPIC} (RViz)")
+
+
+def settings_from(args: argparse.Namespace) -> ViewSettings:
+    return ViewSettings(robot=args.robot or "thesis_delta", host=args.host, port=args.port,
+                        scene_rate_hz=args.scene_rate, trail_rate_hz=min(5.0, args.scene_rate), trail_s=args.trail,
+                        workspace=args.workspace, backlog=args.backlog, markers=not args.no_markers)
+
+
+def serve_live(settings: ViewSettings, label: str = "delta view") -> int:
+    """Run the live view until SIGINT / SIGTERM (flag set by our handlers, the loop stops within 50 ms)."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = threading.Event()
+    saved: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        saved = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node: ViewNode | None = None
+    try:
+        node = ViewNode(settings)
+        print(f"{label}: serving ws://{settings.host}:{node.port} (robot {node.robot.name}; open it in Foxglove: "
+              "Open connection -> Foxglove WebSocket)", flush=True)
+        node.spin_until(stop.is_set)
+        print(f"{label}: stopped: {node.frames} frames drawn ({node.frames_skipped} skipped), "
+              f"{node.forwarded} messages forwarded", flush=True)
+    finally:
+        if node is not None:
+            node.close()
+        rclpy.try_shutdown()
+        for s, h in saved.items():
+            signal.signal(s, h)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m delta_bringup_scripts.view.node [options]`` (what ``delta sim --view`` starts)."""
+    from delta_bringup_scripts.commands._common import add_robot_argument
+
+    parser = argparse.ArgumentParser(prog="delta_view", description=__doc__.split("\n\n")[0])
+    add_robot_argument(parser)
+    add_view_arguments(parser)
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        return serve_live(settings_from(args))
+    except DeltaError as exc:
+        print(f"delta view: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
