@@ -5,7 +5,9 @@ Per control period ``k`` (``t_k = k dt``):
 1. the plant's reading at ``t_k`` (encoder-quantized angles; a ``delta_sim.JointSample``);
 2. the reference at ``t_k`` from the :class:`~delta_control.reference.ReferenceTable`,
    with ``preview_steps`` future samples for predictive controllers;
-3. ``command = controller.step(t_k, reading, reference)``;
+3. ``command = controller.step(t_k, reading, reference)`` -- with a measurement delay of ``d``
+   periods the controller is given the reading of ``t_{k-d}`` instead (the first reading
+   before that: the plant rests at its start);
 4. ``plant.step(command + disturbance(t_k), dt)`` (zero-order hold over the period).
 
 No wall clock and no threads are involved, so a run is a pure function of its inputs:
@@ -15,6 +17,7 @@ The log keeps the plant's true state (for the metrics) next to what the controll
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -24,11 +27,12 @@ import numpy as np
 from delta_control.controllers.base import Controller
 from delta_control.reference import ReferenceTable
 from delta_control.trajectory.base import TrajectorySamples
+from delta_description.errors import ParameterError
 from delta_description.validation import FloatArray
 
 if TYPE_CHECKING:
     from delta_kinematics import DeltaKinematics
-    from delta_sim import DeltaPlant
+    from delta_sim import DeltaPlant, JointSample
 
 Disturbance = Callable[[float], FloatArray]
 
@@ -74,12 +78,16 @@ def run_closed_loop(plant: DeltaPlant, controller: Controller, table: ReferenceT
                     kinematics: DeltaKinematics, *, initial_theta: FloatArray | None = None,
                     initial_theta_dot: FloatArray | None = None, preview_steps: int = 0,
                     preview_stride: int = 1, disturbance: Disturbance | None = None,
-                    steps: int | None = None) -> RunLog:
+                    steps: int | None = None, measurement_delay_steps: int = 0) -> RunLog:
     """Run ``controller`` on ``plant`` along ``table`` for ``steps`` periods (default: all).
 
     The plant is reset to ``initial_theta`` (default: the reference's first joint sample) and
     ``initial_theta_dot`` (default 0), the controller is reset, then the loop runs.
+    ``measurement_delay_steps``: the controller sees each reading that many periods late.
     """
+    delay = measurement_delay_steps
+    if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
+        raise ParameterError(f"measurement_delay_steps must be an integer >= 0, got {delay!r}")
     dt = table.dt
     n = len(table) if steps is None else min(int(steps), len(table))
     th0 = table.samples.joint_position[0] if initial_theta is None else np.asarray(initial_theta, float)
@@ -98,15 +106,18 @@ def run_closed_loop(plant: DeltaPlant, controller: Controller, table: ReferenceT
     compute_time = np.full(n, np.nan)
     notes: list[tuple[float, str]] = []
     kind = controller.kind
+    readings: deque[JointSample] = deque(maxlen=int(delay) + 1)
     for k in range(n):
         t = k * dt
         state = plant.true_state
         theta_true[k] = state.theta
         theta_dot_true[k] = state.theta_dot
-        theta_meas[k] = sample.position_rad
+        readings.append(sample)
+        seen = readings[0]
+        theta_meas[k] = seen.position_rad
         effort[k] = sample.effort_nm
         ref = table.sample(k, preview_steps, preview_stride)
-        cmd = controller.step(t, sample, ref)
+        cmd = controller.step(t, seen, ref)
         command[k] = cmd.value
         saturated[k] = cmd.saturated
         if cmd.fallback:

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -164,13 +164,15 @@ def make_controller(name: str, model_robot: Robot, dt: float, mode: PlantMode, s
                     options: dict[str, Any] | None = None) -> Controller:
     """The controller ``name`` for a scenario, built on the controller's own robot ``model_robot``.
 
-    ``options`` are passed to the controller's constructor (e.g. ``{"horizon": 30}`` for MPC).
+    ``options`` are passed to the controller's constructor (e.g. ``{"horizon": 30}`` for MPC);
+    for ``pid``, ``kp``, ``ki``, ``kd`` and ``n`` among them replace the preset's gains.
     """
     opts = dict(options or {})
     model = ControllerModel(model_robot, include_actuator_inertia=(mode == "motor"))
     if name == "pid":
         preset = "thesis_table_5_5" if mode == "motor" else setup.pid_preset
-        gains = PID_PRESETS[preset]
+        overrides = {k: opts.pop(k) for k in ("kp", "ki", "kd", "n") if k in opts}
+        gains = replace(PID_PRESETS[preset], **overrides) if overrides else PID_PRESETS[preset]
         integrating = any(k > 0 for k in gains.ki)
         hold = model.gravity(setup.initial_theta)  # the torque that holds the start pose
         if mode == "motor":
@@ -236,7 +238,8 @@ def step_bound(robot: Robot, setup: ScenarioSetup) -> dict[str, float] | None:
 def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None, *, payload_kg: float = 0.0,
                  model_error: float = 0.0, rate_hz: float = 1000.0, mode: PlantMode | None = None,
                  short: bool = False, encoder_quantization: bool = True,
-                 controller_options: dict[str, Any] | None = None) -> ScenarioResult:
+                 controller_options: dict[str, Any] | None = None, friction_scale: float = 1.0,
+                 measurement_delay_steps: int = 0) -> ScenarioResult:
     """Run scenario ``name`` with ``controller`` on ``robot`` (default: the thesis robot).
 
     Args:
@@ -244,6 +247,9 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
         model_error: the controller's model has every mass scaled by ``1 + model_error``.
         rate_hz: control rate. mode: override the scenario's plant mode.
         short: the shortened version (fewer turns/cycles) used by the tests.
+        friction_scale: the *plant's* joint friction (viscous and Coulomb) is ``robot.friction``
+            times this; the controller's model keeps ``robot.friction`` (unmodelled friction).
+        measurement_delay_steps: the controller sees each reading this many periods late.
     """
     from delta_description import load_robot
     from delta_kinematics import DeltaKinematics
@@ -262,8 +268,15 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
     plant_mode: PlantMode = setup.mode if mode is None else mode
     dt = 1.0 / rate_hz
     samples, feas = plan(setup.trajectory, robot, kin, dt, dynamics=DeltaDynamics(robot))
-    plant = DeltaPlant(robot.with_payload(robot.inertia.payload_mass + payload_kg), mode=plant_mode,
-                       encoder_quantization=encoder_quantization)
+    if not (math.isfinite(friction_scale) and friction_scale >= 0):
+        raise ParameterError(f"friction scale must be finite and >= 0, got {friction_scale!r}")
+    plant_robot = robot.with_payload(robot.inertia.payload_mass + payload_kg)
+    if friction_scale != 1.0:
+        fr = robot.friction
+        plant_robot = replace(plant_robot, friction=replace(
+            fr, viscous_nm_s_per_rad=fr.viscous_nm_s_per_rad * friction_scale,
+            coulomb_nm=fr.coulomb_nm * friction_scale))
+    plant = DeltaPlant(plant_robot, mode=plant_mode, encoder_quantization=encoder_quantization)
     model_robot = robot.with_mass_error(model_error) if model_error else robot
     ctrl = make_controller(controller, model_robot, dt, plant_mode, setup, controller_options)
     preview = 0
@@ -271,7 +284,8 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
     if setup.preview and isinstance(inner, MPCController):
         preview = inner.preview_steps_needed
     log = run_closed_loop(plant, ctrl, ReferenceTable(samples, dt), kin, initial_theta=setup.initial_theta,
-                          preview_steps=preview, disturbance=setup.disturbance)
+                          preview_steps=preview, disturbance=setup.disturbance,
+                          measurement_delay_steps=measurement_delay_steps)
     metrics = compute_metrics(log, setup.window, setup.step)
     if log.kind == "torque":
         excess = np.max(np.abs(log.command)) - robot.limits.torque_limit_nm
@@ -287,7 +301,9 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
     }
     config = {"scenario": name, "controller": controller, "robot": robot.name, "payload_kg": payload_kg,
               "model_error": model_error, "rate_hz": rate_hz, "mode": plant_mode, "short": short,
-              "encoder_quantization": encoder_quantization, "pid_preset": (
+              "encoder_quantization": encoder_quantization, "friction_scale": friction_scale,
+              "measurement_delay_steps": measurement_delay_steps,
+              "controller_options": dict(controller_options or {}), "pid_preset": (
                   ("thesis_table_5_5" if plant_mode == "motor" else setup.pid_preset) if controller == "pid" else None),
               "notes": setup.notes}
     return ScenarioResult(name, controller, robot.name, setup, feas, log, metrics, config)
