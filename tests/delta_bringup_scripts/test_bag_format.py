@@ -3,16 +3,18 @@ and a cut file read up to the cut by ours. No DDS: messages are serialized by ro
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from delta_bringup_scripts.bag.reader import read_bag
-from delta_bringup_scripts.bag.schema import SEPARATOR, message_type, split_definition
+from delta_bringup_scripts.bag.schema import SEPARATOR, message_type
 from delta_bringup_scripts.bag.writer import BagWriter, qos_profile_dict
 from delta_description.errors import InputError
 
@@ -22,19 +24,49 @@ TYPES = ["sensor_msgs/msg/JointState", "trajectory_msgs/msg/JointTrajectory",
          "rosgraph_msgs/msg/Clock", "diagnostic_msgs/msg/DiagnosticArray", "std_msgs/msg/String"]
 
 
+def _installed_hash(type_name: str) -> str:
+    """The RIHS01 hash rosidl generated for the installed message package (the one the publishers'
+    type support announces), from ``share/<pkg>/msg/<Type>.json``."""
+    pkg, _, name = type_name.split("/")
+    data = json.loads((Path(sys.prefix) / "share" / pkg / "msg" / f"{name}.json").read_text())
+    return next(str(e["hash_string"]) for e in data["type_hashes"] if e["type_name"] == type_name)
+
+
 @pytest.mark.parametrize("type_name", TYPES)
-def test_type_hash_matches_rosbags(type_name: str) -> None:
-    assert message_type(type_name).type_hash == STORE.hash_rihs01(type_name)
+def test_type_hash_is_the_installed_packages_hash(type_name: str) -> None:
+    assert message_type(type_name).type_hash == _installed_hash(type_name)
+
+
+def _reparsed_hash(definition: str, type_name: str) -> str:
+    """What rosbags' AnyReader checks when it opens a bag: the hash of the stored definition."""
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(definition, type_name))
+    return str(store.hash_rihs01(type_name))
 
 
 def test_schema_lists_dependencies_depth_first() -> None:
-    d = message_type("trajectory_msgs/msg/JointTrajectory").definition
-    names = [n for n, _ in split_definition(d)]
-    assert names == ["", "std_msgs/msg/Header", "builtin_interfaces/msg/Time",
-                     "trajectory_msgs/msg/JointTrajectoryPoint", "builtin_interfaces/msg/Duration"]
-    assert f"{SEPARATOR}\nMSG: std_msgs/Header\n" in d
+    mt = message_type("trajectory_msgs/msg/JointTrajectory")
+    lines = mt.definition.splitlines()
+    deps = [(lines[i - 1], line[5:]) for i, line in enumerate(lines) if line.startswith("MSG: ")]
+    assert deps == [(SEPARATOR, "std_msgs/Header"), (SEPARATOR, "builtin_interfaces/Time"),
+                    (SEPARATOR, "trajectory_msgs/JointTrajectoryPoint"), (SEPARATOR, "builtin_interfaces/Duration")]
+    assert _reparsed_hash(mt.definition, mt.name) == mt.type_hash
     with pytest.raises(InputError, match="pkg/msg/Type"):
         message_type("not a type")
+
+
+def test_a_type_outside_the_jazzy_store_comes_from_its_installed_msg_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    msg = tmp_path / "share" / "delta_test_msgs" / "msg"
+    msg.mkdir(parents=True)
+    (msg / "Sample.msg").write_text("# a comment\nuint8 MODE=3\nstd_msgs/Header header\nInner[] inner\nfloat64[3] v\n")
+    (msg / "Inner.msg").write_text("int32 a\n")
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path))
+    mt = message_type("delta_test_msgs/msg/Sample")
+    assert "\nMSG: delta_test_msgs/Inner\nint32 a\n" in mt.definition and "uint8 MODE=3" in mt.definition
+    assert mt.type_hash.startswith("RIHS01_") and _reparsed_hash(mt.definition, mt.name) == mt.type_hash
+    with pytest.raises(InputError, match="delta_test_msgs/msg/Missing is neither a ROS 2 Jazzy type nor installed"):
+        message_type("delta_test_msgs/msg/Missing")
 
 
 def _joint_state(k: int) -> tuple[bytes, list[float]]:

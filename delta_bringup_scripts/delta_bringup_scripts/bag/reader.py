@@ -3,8 +3,9 @@
 The MCAP file is read as a stream, record by record (chunks decompressed and CRC-checked), so a
 file without summary and footer -- a recorder killed with SIGKILL, a disk that filled up -- is
 read up to its last complete chunk. :attr:`BagInfo.complete` tells which case it was and
-:attr:`BagInfo.truncation` says where and why reading stopped. ROS-free: messages are decoded
-with the ``rosbags`` CDR deserializer from the schemas stored in the bag itself.
+:attr:`BagInfo.truncation` says where and why reading stopped (``delta bag reindex`` makes such a
+file whole again: :mod:`.reindex`). ROS-free: messages are decoded with the ``rosbags`` CDR
+deserializer from the schemas stored in the bag itself.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from delta_bringup_scripts.bag.schema import split_definition
 from delta_description.errors import InputError
 
 
@@ -200,20 +200,22 @@ def read_bag(path: Path | str, topics: Iterable[str] | None = None) -> Bag:
 
 
 def make_decoder(schemas: dict[str, str], type_name: str) -> Callable[[bytes], Any]:
-    """A CDR decoder for ``type_name`` built from the bag's own ros2msg schemas (rosbags typesys).
+    """A CDR decoder for ``type_name`` from the bag's own ros2msg schema: ``rosbags`` parses the
+    definition with its dependencies (``get_types_from_msg``) and deserializes (``deserialize_cdr``;
+    arrays of numbers come out as numpy arrays).
 
     Raises:
-        InputError: the bag has no schema for the type.
+        InputError: the bag has no schema for the type, or rosbags cannot parse it.
     """
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
     if type_name not in schemas:
         raise InputError(f"the bag has no schema for {type_name}")
-    types: dict[str, Any] = {}
-    for name, text in split_definition(schemas[type_name]):
-        types.update(get_types_from_msg(text, name or type_name))
     store = get_typestore(Stores.EMPTY)
-    store.register(types)
+    try:
+        store.register(get_types_from_msg(schemas[type_name], type_name))
+    except TypesysError as exc:
+        raise InputError(f"the bag's schema of {type_name} does not parse: {exc}") from None
 
     def decode(data: bytes) -> Any:
         return store.deserialize_cdr(data, type_name)

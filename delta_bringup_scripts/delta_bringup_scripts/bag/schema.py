@@ -1,31 +1,36 @@
-"""Message definitions and type hashes of ROS 2 message types, from the installed interface files.
+"""Message definitions and type hashes of ROS 2 message types, from ``rosbags``' type store. ROS-free.
 
-rosbag2 stores, per type, the ``.msg`` text of the type followed by every type it depends on,
-depth first, each once, introduced by a line of 80 ``=`` and ``MSG: pkg/Type``
-(encoding ``ros2msg``), and the type's RIHS01 hash from ``<pkg>/msg/<Type>.json``. The files
-live under ``<prefix>/share/<pkg>/msg/`` for each prefix of ``AMENT_PREFIX_PATH`` (and the
-running interpreter's prefix, where the ROS wheels install them). ROS-free.
+rosbag2 stores, per type, the ``.msg`` definition of the type followed by every type it depends
+on, depth first, each once, introduced by a line of 80 ``=`` and ``MSG: pkg/Type`` (encoding
+``ros2msg``), and the type's RIHS01 hash. Both come from ``rosbags``: its ROS 2 Jazzy type store
+generates the definition (``Typestore.generate_msgdef``; comments and blank lines are not kept,
+fields, constants and bounds are) and computes the hash (``Typestore.hash_rihs01``: the same
+value as the type-hash JSON rosidl installs next to the ``.msg`` file, which a test checks).
+
+The one thing no library does here without rclpy: a type that is not in the Jazzy store (a
+package of one's own) is looked up as ``<prefix>/share/<pkg>/msg/<Type>.msg`` under the prefixes
+of ``AMENT_PREFIX_PATH`` and the running interpreter's prefix (where the ROS wheels install the
+interface files), parsed by ``rosbags`` (``get_types_from_msg``) and registered with the types it
+uses, so its definition and hash come from the same code.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from delta_description.errors import InputError
 
-SEPARATOR = "=" * 80
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
-#: Field types that are not messages (ROS 2 .msg primitives).
-PRIMITIVES = frozenset({
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
-    "int64", "uint64", "string", "wstring",
-})
+#: The line before each dependency's ``MSG: pkg/Type`` in a ros2msg schema.
+SEPARATOR = "=" * 80
 
 _TYPE_RE = re.compile(r"^([A-Za-z0-9_]+)/(?:msg/)?([A-Za-z0-9_]+)$")
 
@@ -51,6 +56,14 @@ def split_type(name: str) -> tuple[str, str]:
     return m.group(1), m.group(2)
 
 
+@lru_cache(maxsize=1)
+def typestore() -> Typestore:
+    """The process's type store: ROS 2 Jazzy's types, plus the installed ones registered on demand."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
 def share_dirs() -> list[Path]:
     """Every ``<prefix>/share`` to search: AMENT_PREFIX_PATH's prefixes, then ``sys.prefix``."""
     prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
@@ -59,98 +72,52 @@ def share_dirs() -> list[Path]:
     return [Path(p) / "share" for p in prefixes]
 
 
-def _find(pkg: str, filename: str) -> Path:
-    for share in share_dirs():
-        path = share / pkg / "msg" / filename
-        if path.is_file():
-            return path
-    raise InputError(f"no {pkg}/msg/{filename} under {[str(s) for s in share_dirs()]} "
-                     "(is the message package installed and AMENT_PREFIX_PATH set?)")
+def _used_types(fields: list[tuple[str, Any]]) -> list[str]:
+    """Message types (``pkg/msg/Type``) that rosbags field descriptions refer to."""
+    from rosbags.typesys.base import Nodetype
 
-
-def field_types(text: str, pkg: str) -> list[str]:
-    """Message types (``pkg/Type``) used by the fields of a ``.msg`` text, in order, constants skipped."""
-    out: list[str] = []
-    for raw in text.splitlines():
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        parts = line.split()
-        if len(parts) < 2:
-            continue
-        if "=" in parts[1] or (len(parts) > 2 and parts[2].startswith("=")):
-            continue  # a constant: only primitives can be constants
-        base = re.sub(r"\[.*\]$", "", parts[0])
-        base = re.sub(r"<=\d+$", "", base)
-        if base in PRIMITIVES:
-            continue
-        if "/" in base:
-            dep_pkg, dep = split_type(base)
-        elif base == "Header":
-            dep_pkg, dep = "std_msgs", "Header"
-        else:
-            dep_pkg, dep = pkg, base
-        out.append(f"{dep_pkg}/{dep}")
+    out = []
+    for _, desc in fields:
+        node = desc[1][0] if desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE) else desc
+        if node[0] == Nodetype.NAME:
+            out.append(str(node[1]))
     return out
 
 
-@lru_cache(maxsize=256)
-def msg_text(pkg: str, name: str) -> str:
-    """The ``.msg`` file text of ``pkg/msg/name``."""
-    return _find(pkg, f"{name}.msg").read_text(encoding="utf-8")
+def _register_installed(store: Typestore, type_name: str) -> None:
+    """Parse ``type_name`` and every type it uses that ``store`` lacks from the installed ``.msg`` files."""
+    from rosbags.typesys import get_types_from_msg
 
-
-@lru_cache(maxsize=256)
-def type_hash(type_name: str) -> str:
-    """RIHS01 hash of ``pkg/msg/Type`` from its type-description JSON."""
-    pkg, name = split_type(type_name)
-    data = json.loads(_find(pkg, f"{name}.json").read_text(encoding="utf-8"))
-    full = f"{pkg}/msg/{name}"
-    for entry in data.get("type_hashes", []):
-        if entry.get("type_name") == full:
-            return str(entry["hash_string"])
-    raise InputError(f"{pkg}/msg/{name}.json has no type hash for {full}")
+    found: dict[str, Any] = {}
+    todo = [type_name]
+    while todo:
+        name = todo.pop()
+        if name in store.fielddefs or name in found:
+            continue
+        pkg, typ = split_type(name)
+        paths = [s / pkg / "msg" / f"{typ}.msg" for s in share_dirs()]
+        path = next((p for p in paths if p.is_file()), None)
+        if path is None:
+            raise InputError(f"message type {name} is neither a ROS 2 Jazzy type nor installed: no {pkg}/msg/{typ}.msg "
+                             f"under {[str(s) for s in share_dirs()]} (is AMENT_PREFIX_PATH set?)")
+        parsed = get_types_from_msg(path.read_text(encoding="utf-8"), f"{pkg}/msg/{typ}")
+        found.update(parsed)
+        for _, fields in parsed.values():
+            todo.extend(_used_types(fields))
+    store.register(found)
 
 
 @lru_cache(maxsize=256)
 def message_type(type_name: str) -> MessageType:
-    """The bag schema of ``pkg/msg/Type`` (definition with dependencies depth first, and hash)."""
-    pkg, name = split_type(type_name)
-    root = msg_text(pkg, name)
-    seen: set[str] = {f"{pkg}/{name}"}
-    order: list[str] = []
+    """The bag schema of ``pkg/msg/Type`` (definition with dependencies depth first, and hash).
 
-    def visit(p: str, n: str) -> None:
-        for dep in field_types(msg_text(p, n), p):
-            if dep in seen:
-                continue
-            seen.add(dep)
-            order.append(dep)
-            visit(*split_type(dep))
-
-    visit(pkg, name)
-    parts = [root]
-    for dep in order:
-        dp, dn = split_type(dep)
-        parts.append(f"\n{SEPARATOR}\nMSG: {dp}/{dn}\n{msg_text(dp, dn)}")
-    return MessageType(f"{pkg}/msg/{name}", "".join(parts), type_hash(type_name))
-
-
-def split_definition(definition: str) -> list[tuple[str, str]]:
-    """``[(pkg/msg/Type or "", text), ...]`` of a ros2msg schema: the root ("") then each dependency."""
-    out: list[tuple[str, str]] = []
-    name = ""
-    chunk: list[str] = []
-    lines = definition.splitlines()
-    i = 0
-    while i < len(lines):
-        if lines[i] == SEPARATOR and i + 1 < len(lines) and lines[i + 1].startswith("MSG: "):
-            out.append((name, "\n".join(chunk)))
-            pkg, typ = split_type(lines[i + 1][5:].strip())
-            name, chunk = f"{pkg}/msg/{typ}", []
-            i += 2
-            continue
-        chunk.append(lines[i])
-        i += 1
-    out.append((name, "\n".join(chunk)))
-    return out
+    Raises:
+        InputError: not a type name, or a type neither in the Jazzy store nor installed.
+    """
+    pkg, typ = split_type(type_name)
+    name = f"{pkg}/msg/{typ}"
+    store = typestore()
+    if name not in store.fielddefs:
+        _register_installed(store, name)
+    definition, _ = store.generate_msgdef(name, ros_version=2)
+    return MessageType(name, definition, store.hash_rihs01(name))

@@ -81,6 +81,49 @@ def qos_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
     return dump_yaml([dict(p) for p in profiles]).strip()
 
 
+#: One topic of :func:`bag_metadata`: name, type (``pkg/msg/Type``), RIHS01 hash, offered QoS profiles
+#: (:func:`qos_profile_dict` mappings), message count.
+TopicCount = tuple[str, str, str, Sequence[Mapping[str, Any]], int]
+
+
+def bag_metadata(file_name: str, topics: Sequence[TopicCount], start_ns: int | None, end_ns: int | None,
+                 custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping (metadata version 9) of a one-file bag.
+
+    ``start_ns``/``end_ns``: the first and last log time (``None``: no message).
+    """
+    start = start_ns or 0
+    duration = 0 if end_ns is None else end_ns - start
+    count = sum(t[4] for t in topics)
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": count,
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": name, "type": type_name, "serialization_format": "cdr",
+                                "offered_qos_profiles": [dict(q) for q in qos], "type_description_hash": type_hash},
+             "message_count": n}
+            for name, type_name, type_hash, qos, n in topics],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
+                   "duration": {"nanoseconds": duration}, "message_count": count}],
+        "custom_data": dict(custom_data or {}) or None,
+        "ros_distro": "jazzy",
+    }
+
+
+def write_metadata_yaml(directory: Path, info: Mapping[str, Any]) -> Path:
+    """Write ``directory/metadata.yaml`` from a :func:`bag_metadata` mapping (atomically: a temporary
+    file renamed over it)."""
+    tmp = directory / "metadata.yaml.tmp"
+    tmp.write_text(dump_yaml({"rosbag2_bagfile_information": dict(info)}), encoding="utf-8")
+    return tmp.replace(directory / "metadata.yaml")
+
+
 #: An MCAP message record's opcode, length and fixed fields (channel, sequence, log, publish time).
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 
@@ -347,27 +390,9 @@ class BagWriter:
     def metadata(self) -> dict[str, Any]:
         """The ``rosbag2_bagfile_information`` mapping of ``metadata.yaml`` for what was written."""
         st = self.stats
-        start = st.start_ns or 0
-        duration = 0 if st.end_ns is None else st.end_ns - start
-        return {
-            "version": METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": st.message_count,
-            "topics_with_message_count": [
-                {"topic_metadata": {"name": t.name, "type": t.type_name, "serialization_format": "cdr",
-                                    "offered_qos_profiles": t.qos, "type_description_hash": t.type_hash},
-                 "message_count": t.count}
-                for t in self._topics.values()],
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [self.path.name],
-            "files": [{"path": self.path.name, "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration}, "message_count": st.message_count}],
-            "custom_data": dict(self.custom_data) or None,
-            "ros_distro": "jazzy",
-        }
+        return bag_metadata(self.path.name, [(t.name, t.type_name, t.type_hash, t.qos, t.count)
+                                             for t in self._topics.values()],
+                            st.start_ns, st.end_ns, self.custom_data)
 
     def close(self) -> Path:
         """Finish the MCAP file (rosbag2 metadata record, summary, footer), write ``metadata.yaml``.
@@ -382,9 +407,7 @@ class BagWriter:
         self._mcap.finish()
         self._file.flush()
         self._file.close()
-        tmp = self.directory / "metadata.yaml.tmp"
-        tmp.write_text(dump_yaml({"rosbag2_bagfile_information": info}), encoding="utf-8")
-        tmp.replace(self.directory / "metadata.yaml")
+        write_metadata_yaml(self.directory, info)
         self.closed = True
         return self.directory
 
