@@ -42,6 +42,7 @@ COMMANDS: dict[str, str] = {
     "record": "record",
     "replay": "replay",
     "analyze": "analyze",
+    "view": "view",
 }
 
 

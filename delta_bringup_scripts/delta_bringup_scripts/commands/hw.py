@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from delta_bringup_scripts.commands._common import add_robot_argument
+from delta_bringup_scripts.commands.sim import add_view_flags
 
 if TYPE_CHECKING:
     from delta_bringup_scripts.bringup import SuiteConfig
@@ -62,6 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "runs it on every status frame)")
     parser.add_argument("--record", type=Path, default=None, metavar="DIR",
                         help="also record every topic (delta record)")
+    add_view_flags(parser)
 
 
 def serial_config(args: argparse.Namespace) -> SerialConfig:
@@ -102,10 +104,10 @@ def suite_config(args: argparse.Namespace, serial: SerialConfig) -> SuiteConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    from delta_bringup_scripts.commands.sim import run_suite
+    from delta_bringup_scripts.commands.sim import run_suite, view_argv
 
     serial = serial_config(args)
     cfg = suite_config(args, serial)
     print(f"delta hw: plant node -> serial drivers on {serial.port} ({serial.baud} baud, {args.rate:g} Hz); "
           f"homing ({serial.homing}) in its configure transition, before the controller starts", flush=True)
-    return run_suite(cfg, "delta hw", record=args.record, connect_timeout=args.connect_timeout)
+    return run_suite(cfg, "delta hw", record=args.record, connect_timeout=args.connect_timeout, view=view_argv(args))

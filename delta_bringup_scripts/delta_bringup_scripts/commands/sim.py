@@ -73,9 +73,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="give up if the nodes are not connected after S seconds (default 60)")
     parser.add_argument("--record", type=Path, default=None, metavar="DIR",
                         help="also record every topic to a bag DIR/delta_<YYYYmmdd_HHMMSS>/ (see delta record)")
+    add_view_flags(parser)
     parser.add_argument("--respawn", action="store_true",
                         help=f"restart the controller node when it exits (lockstep; up to {MAX_RESPAWNS} times): "
                              "simulated time stands still until it is back, then the motion goes on")
+
+
+def add_view_flags(parser: argparse.ArgumentParser) -> None:
+    """``--view`` and its address (``delta sim``, ``delta hw``)."""
+    parser.add_argument("--view", action="store_true",
+                        help="also serve the robot to Foxglove (delta view, as a process of its own)")
+    parser.add_argument("--view-host", default="127.0.0.1", metavar="HOST",
+                        help="--view: address to serve on (default 127.0.0.1: this machine only)")
+    parser.add_argument("--view-port", type=int, default=8765, metavar="PORT",
+                        help="--view: WebSocket port (default 8765; 0 = any free one, printed)")
+
+
+def view_argv(args: argparse.Namespace) -> list[str] | None:
+    """The view process's command line for ``--view`` (``None`` without it)."""
+    if not getattr(args, "view", False):
+        return None
+    import sys
+
+    return [sys.executable, "-m", "delta_bringup_scripts.view.node", "--robot", args.robot or "thesis_delta",
+            "--host", args.view_host, "--port", str(args.view_port)]
 
 
 def suite_config(args: argparse.Namespace) -> SuiteConfig:
@@ -94,7 +115,7 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
 
 def run(args: argparse.Namespace) -> int:
     return run_suite(suite_config(args), "delta sim", record=args.record, connect_timeout=args.connect_timeout,
-                     single_process=args.single_process, respawn=args.respawn)
+                     single_process=args.single_process, respawn=args.respawn, view=view_argv(args))
 
 
 def respawn_refusal(name: str, returncode: int, restarts: int) -> str | None:
@@ -121,13 +142,14 @@ def check_respawn(cfg: SuiteConfig, single_process: bool) -> None:
 
 
 def run_suite(cfg: SuiteConfig, label: str, record: Path | None, connect_timeout: float,
-              single_process: bool = False, respawn: bool = False) -> int:
+              single_process: bool = False, respawn: bool = False, view: list[str] | None = None) -> int:
     """Bring the suite of ``cfg`` up (``delta sim``, ``delta hw``), wait until Ctrl-C / SIGTERM, stop it.
 
     Separate processes: start them, wait until every topic link is matched, drive the plant node's
     lifecycle (configure, activate: printed), start a paused plant once the recorder hears every
     topic, then watch the children: one that exits is reported (the others keep running) and, with
     ``respawn``, a node of :data:`RESPAWNED` is started again (:func:`respawn_refusal`).
+    ``view``: the command line of the Foxglove view process (``--view``), started before the nodes.
     ``label`` prefixes every line printed.
     """
     if respawn:
@@ -158,6 +180,10 @@ def run_suite(cfg: SuiteConfig, label: str, record: Path | None, connect_timeout
             from delta_description.errors import InputError
 
             raise InputError("--record runs the recorder as a process of its own: drop --single-process")
+        if view is not None:
+            from delta_description.errors import InputError
+
+            raise InputError("--view runs the view as a process of its own: drop --single-process")
         rclpy.init()
         nodes = make_nodes(params, cfg.nodes)
         print(f"{label}: {', '.join(names)} in one process (pid {os.getpid()}), "
@@ -181,6 +207,8 @@ def run_suite(cfg: SuiteConfig, label: str, record: Path | None, connect_timeout
             from delta_description.ros import interfaces as ifc
 
             bag_dir = start_recorder(sup, record, params_file)
+        if view is not None:
+            sup.start("view", view)
         start_processes(sup, params_file, cfg.nodes)
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # our handlers stop the children
         watcher = rclpy.create_node("delta_sim_supervisor")
