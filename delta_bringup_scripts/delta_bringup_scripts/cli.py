@@ -31,6 +31,8 @@ COMMANDS: dict[str, str] = {
     "demo": "demo",
     "run": "run",
     "report": "report",
+    "sweep": "sweep",
+    "tune": "tune",
     "sim": "sim",
     "hw": "hw",
     "driver-emulator": "driver_emulator",
@@ -42,6 +44,7 @@ COMMANDS: dict[str, str] = {
     "record": "record",
     "replay": "replay",
     "analyze": "analyze",
+    "bag": "bag",
     "view": "view",
 }
 

@@ -18,6 +18,7 @@ from rosbags.highlevel import AnyReader
 
 from delta_bringup_scripts.bag.analyze import NOT_RECORDED, analyze, measured_view
 from delta_bringup_scripts.bag.reader import read_bag
+from delta_bringup_scripts.bag.reindex import reindex
 
 pytestmark = pytest.mark.system
 
@@ -141,6 +142,11 @@ def test_sigkill_leaves_a_readable_bag(ros_env: dict[str, str], tmp_path: Path) 
     efforts = np.array([m.effort[0] for m in msgs])
     np.testing.assert_array_equal(np.diff(efforts), 1.0)  # no hole: every message up to the cut, in order
     np.testing.assert_array_equal([m.position[0] for m in msgs], 0.001 * efforts)
+    # delta bag reindex: the same messages, now readable by rosbags (which refused the cut file)
+    assert reindex(bag).messages == len(msgs)
+    with AnyReader([bag]) as reader:
+        again = [reader.deserialize(raw, c.msgtype).effort[0] for c, _, raw in reader.messages()]
+    np.testing.assert_array_equal(again, efforts)
 
 
 def _efforts_in_order(bag: Path, n: int) -> None:
