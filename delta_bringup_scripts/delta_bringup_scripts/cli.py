@@ -31,8 +31,6 @@ COMMANDS: dict[str, str] = {
     "demo": "demo",
     "run": "run",
     "report": "report",
-    "sweep": "sweep",
-    "tune": "tune",
     "sim": "sim",
     "hw": "hw",
     "driver-emulator": "driver_emulator",
