@@ -20,7 +20,7 @@ PY312_CANDIDATES = $$(ls -d $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.12.*/bin/py
 PYTHON312 ?= $(shell for p in $(PY312_CANDIDATES); do \
 	"$$p" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' >/dev/null 2>&1 && { echo "$$p"; break; }; done)
 
-.PHONY: help venv test lint typecheck pytest demo lock clean
+.PHONY: help venv test lint typecheck pytest js demo lock clean
 help:
 	@echo "make venv | make test | make demo | make lint | make typecheck | make lock | make clean"
 
@@ -46,8 +46,13 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
-pytest: $(STAMP)
+pytest: $(STAMP) js
 	$(RUN) $(VENV)/bin/pytest
+
+# The Foxglove client of the view tests (tests/js, pinned by its package-lock.json), when node is here.
+js:
+	@if command -v npm >/dev/null 2>&1; then cd tests/js && npm ci --no-audit --no-fund --loglevel=error; \
+	else echo "node/npm not found: the Foxglove client tests will be skipped"; fi
 
 test: lint typecheck pytest
 
