@@ -22,7 +22,11 @@ without DDS. Time is the integer control tick ``k`` (``t_k = k dt``).
 * :meth:`setpoints` returns the sample at tick ``k`` and a preview of the next ``preview``
   ticks for predictive controllers; the preview runs across queued motions.
 
-Goal durations: given, or chosen as the shortest of a geometric series (x1.5) starting from the
+Goal durations: ``"fastest"`` (:data:`~delta_control.trajectory.time_optimal.FASTEST`): the same
+straight line (or named motion, approach included) re-timed time-optimally by TOPP-RA under every
+limit, the torque at ``fastest_torque_margin`` of the limit
+(:func:`~delta_control.trajectory.time_optimal.time_optimal`), then the usual check; or given; or
+chosen as the shortest of a geometric series (x1.5) starting from the
 duration at which a quintic move reaches ``speed_fraction`` of the Cartesian speed limit, that
 passes every check (joint speed and acceleration, torque through inverse dynamics).
 """
@@ -40,6 +44,7 @@ from delta_control.trajectory.base import Trajectory, TrajectorySamples
 from delta_control.trajectory.cartesian import CircleTrajectory, LinearMove, PickPlaceCycle
 from delta_control.trajectory.feasibility import plan
 from delta_control.trajectory.online import CartesianState, OnlinePlanner
+from delta_control.trajectory.time_optimal import DEFAULT_TORQUE_MARGIN, TimeOptimalSettings, is_fastest, time_optimal
 from delta_description import Robot
 from delta_description.errors import DeltaError, InputError, LimitError, ParameterError
 from delta_description.validation import FloatArray, check_finite, check_positive
@@ -86,6 +91,7 @@ class MotionSettings:
             of motion at 1 kHz with the torque check, on the node's executor; a duration of
             1e9 s would plan for ever).
         max_queue: most motions waiting at once.
+        fastest_torque_margin: fraction of the torque limit a ``"fastest"`` motion may plan with.
     """
 
     home_position: tuple[float, float, float]
@@ -100,6 +106,7 @@ class MotionSettings:
     min_move_s: float = 0.3
     max_move_s: float = MAX_MOVE_S
     max_queue: int = 16
+    fastest_torque_margin: float = DEFAULT_TORQUE_MARGIN
 
     def __post_init__(self) -> None:
         for name in ("home_position", "circle_center", "pick_position"):
@@ -115,6 +122,8 @@ class MotionSettings:
                                  f"{self.min_move_s!r} s")
         if not 0.0 < check_finite("speed_fraction", self.speed_fraction) <= 1.0:
             raise ParameterError(f"speed_fraction must be in (0, 1], got {self.speed_fraction!r}")
+        if not 0.0 < check_finite("fastest_torque_margin", self.fastest_torque_margin) <= 1.0:
+            raise ParameterError(f"fastest_torque_margin must be in (0, 1], got {self.fastest_torque_margin!r}")
         for name in ("pick_cycles", "max_queue"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -170,6 +179,15 @@ class MotionSequencer:
         self.queue.append(seg)
         return seg
 
+    def _fastest(self, trajectory: Trajectory) -> Trajectory:
+        """``trajectory``'s path at its time-optimal timing (the torque at the configured margin)."""
+        if self.dynamics is None:  # the torque check is off, but the fastest timing needs the dynamics
+            from delta_sim.dynamics import DeltaDynamics
+
+            self.dynamics = DeltaDynamics(self.robot)
+        return time_optimal(trajectory, self.robot, self.kin, self.dynamics,
+                            TimeOptimalSettings(torque_margin=self.settings.fastest_torque_margin))
+
     def _timed_line(self, name: str, start: FloatArray, goal: FloatArray, duration_s: float | None
                     ) -> LinearMove | None:
         distance = float(np.linalg.norm(goal - start))
@@ -186,8 +204,15 @@ class MotionSequencer:
         v = self.settings.speed_fraction * self.robot.limits.cartesian_speed_max_m_s
         return LinearMove(start, goal, min(longest, max(self.settings.min_move_s, _QUINTIC_PEAK_SPEED * distance / v)))
 
-    def _plan_line(self, name: str, goal: FloatArray, duration_s: float | None, k_now: int) -> Segment | None:
+    def _plan_line(self, name: str, goal: FloatArray, duration_s: float | str | None, k_now: int
+                   ) -> Segment | None:
         start = self.tail_position
+        if isinstance(duration_s, str):
+            if not is_fastest(duration_s):
+                raise InputError(f"duration of '{name}' must be a number of seconds or 'fastest', got {duration_s!r}")
+            if float(np.linalg.norm(goal - start)) < 1e-9:
+                return None
+            return self._enqueue(name, self._fastest(LinearMove(start, goal, 1.0)), k_now)
         line = self._timed_line(name, start, goal, duration_s)
         if line is None:
             return None
@@ -203,19 +228,25 @@ class MotionSequencer:
                 t = min(t * 1.5, self.settings.max_move_s)
         return self._enqueue(name, LinearMove(start, goal, t), k_now)  # raises the binding limit
 
-    def submit_goal(self, goal: Any, k_now: int, duration_s: float | None = None, preempt: bool = False) -> str:
+    def submit_goal(self, goal: Any, k_now: int, duration_s: float | str | None = None, preempt: bool = False) -> str:
         """Queue a straight move to ``goal`` (m, base frame). Returns a one-line description.
+
+        ``duration_s``: seconds, ``None`` (timed automatically) or ``"fastest"`` (time-optimal).
 
         With ``preempt`` the goal replaces the running motion and the queue from tick ``k_now + 1``
         (:meth:`preempt_goal`).
 
         Raises:
-            InputError: non-finite goal, duration not in (0, ``max_move_s``]. UnreachableError: outside the workspace
+            InputError: non-finite goal, duration neither 'fastest' nor in (0, ``max_move_s``]. UnreachableError:
+            outside the workspace
             (the goal, or the straight line to it). LimitError / SingularityError: no duration
             satisfies the limits (or the given one does not).
         """
         g = self._check_point(goal, "goal")
         if preempt:
+            if isinstance(duration_s, str):
+                raise InputError("a preempting goal is always as fast as the limits allow (jerk-limited): give it no "
+                                 f"duration, not {duration_s!r}")
             return self.preempt_goal(g, k_now, duration_s)
         seg = self._plan_line("target", g, duration_s, k_now)
         if seg is None:
@@ -223,27 +254,31 @@ class MotionSequencer:
         return (f"target {np.round(g, 4).tolist()} m in {(len(seg.samples) - 1) * self.dt:.3f} s, "
                 f"starting at t = {seg.start_k * self.dt:.3f} s")
 
-    def submit_motion(self, name: str, k_now: int) -> str:
-        """Queue a named motion (``home``, ``circle``, ``pick-place``), approach move included."""
+    def submit_motion(self, name: str, k_now: int, fastest: bool = False) -> str:
+        """Queue a named motion (``home``, ``circle``, ``pick-place``), approach move included;
+        ``fastest``: the motion and its approach at their time-optimal timing."""
         s = self.settings
         if name == "home":
-            seg = self._plan_line("home", self._check_point(s.home_position, "home position"), None, k_now)
+            seg = self._plan_line("home", self._check_point(s.home_position, "home position"),
+                                  "fastest" if fastest else None, k_now)
             return "home: already there" if seg is None else f"home in {(len(seg.samples) - 1) * self.dt:.3f} s"
         if name == "circle":
             circle = CircleTrajectory(s.circle_center, s.circle_radius_m, s.circle_frequency_hz, s.circle_cycles,
                                       s.circle_ramp_s)
             start = circle.evaluate(0.0)[0][0]
-            return self._approach_then(name, start, circle, k_now)
+            return self._approach_then(name, start, circle, k_now, fastest)
         if name == "pick-place":
             cycle = PickPlaceCycle(s.pick_position, cycles=s.pick_cycles)
-            return self._approach_then(name, np.asarray(s.pick_position, dtype=np.float64), cycle, k_now)
+            return self._approach_then(name, np.asarray(s.pick_position, dtype=np.float64), cycle, k_now, fastest)
         raise InputError(f"unknown motion {name!r}; known: {list(MOTIONS)}")
 
-    def _approach_then(self, name: str, start: FloatArray, trajectory: Trajectory, k_now: int) -> str:
+    def _approach_then(self, name: str, start: FloatArray, trajectory: Trajectory, k_now: int,
+                       fastest: bool = False) -> str:
         saved = deque(self.queue)
         try:
-            approach = self._plan_line(f"{name} approach", self._check_point(start, f"{name} start"), None, k_now)
-            seg = self._enqueue(name, trajectory, k_now)
+            approach = self._plan_line(f"{name} approach", self._check_point(start, f"{name} start"),
+                                       "fastest" if fastest else None, k_now)
+            seg = self._enqueue(name, self._fastest(trajectory) if fastest else trajectory, k_now)
         except DeltaError:
             self.queue = saved  # all or nothing
             raise

@@ -1,4 +1,4 @@
-"""Trajectory generators (joint and Cartesian), time scalings and the feasibility check."""
+"""Trajectory generators (joint and Cartesian), time scalings, time-optimal re-timing and the feasibility check."""
 
 from delta_control.trajectory.base import Trajectory, TrajectorySamples, sample_trajectory
 from delta_control.trajectory.cartesian import BlendedMoves, CircleTrajectory, LinearMove, Move, PickPlaceCycle
@@ -11,6 +11,13 @@ from delta_control.trajectory.joint import (
     StepJointReference,
     TrapezoidalJointTrajectory,
     cubic_coefficients,
+)
+from delta_control.trajectory.time_optimal import (
+    FASTEST,
+    TimeOptimalSettings,
+    TimeOptimalTrajectory,
+    is_fastest,
+    time_optimal,
 )
 from delta_control.trajectory.timescaling import (
     CubicTimeScaling,
@@ -25,6 +32,7 @@ __all__ = [
     "CubicJointTrajectory",
     "CubicSplineJointTrajectory",
     "CubicTimeScaling",
+    "FASTEST",
     "FeasibilityReport",
     "LinearMove",
     "Move",
@@ -33,6 +41,8 @@ __all__ = [
     "QuinticJointTrajectory",
     "QuinticTimeScaling",
     "StepJointReference",
+    "TimeOptimalSettings",
+    "TimeOptimalTrajectory",
     "TimeScaling",
     "Trajectory",
     "TrajectorySamples",
@@ -41,6 +51,8 @@ __all__ = [
     "check_trajectory",
     "control_grid",
     "cubic_coefficients",
+    "is_fastest",
     "plan",
     "sample_trajectory",
+    "time_optimal",
 ]
