@@ -46,6 +46,13 @@ def add_wait_arguments(parser: argparse.ArgumentParser, default_timeout_s: float
                              "S seconds (default 15)")
 
 
+def add_fastest_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--fastest", action="store_true",
+                        help="run the motion (and its approach) at the time-optimal timing: TOPP-RA under the joint "
+                             "speed, acceleration and torque limits, the torque at the trajectory node's "
+                             "fastest_torque_margin")
+
+
 def check_wait_arguments(args: argparse.Namespace) -> None:
     """Refuse non-positive or non-finite waiting times (InputError naming the flag and value)."""
     from delta_description.errors import InputError
@@ -328,7 +335,8 @@ def run_motion(name: str, args: argparse.Namespace) -> int:
     client = MotionClient(args.connect_timeout)
     try:
         t_wall = time.monotonic()
-        ok, text = client.send(client.pub_motion, String(data=name), args.timeout)
+        request = f"{name} fastest" if getattr(args, "fastest", False) else name
+        ok, text = client.send(client.pub_motion, String(data=request), args.timeout)
         print(f"delta {name}: {text}", flush=True)
         if not ok:
             return EXIT_REJECTED

@@ -26,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("z", type=float)
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="duration of the move, s, at most 60 (default: timed automatically within the limits)")
+    parser.add_argument("--fastest", action="store_true",
+                        help="the time-optimal timing of the straight line (TOPP-RA under the joint speed, "
+                             "acceleration and torque limits, the torque at the trajectory node's "
+                             "fastest_torque_margin)")
     parser.add_argument("--now", action="store_true",
                         help="replace the current motion at once (jerk-limited from the current set-point state, "
                              "queued motions dropped) instead of queueing behind it; refused, with the robot keeping "
@@ -41,6 +45,9 @@ def run(args: argparse.Namespace) -> int:
     goal = np.array([args.x, args.y, args.z])
     if not np.isfinite(goal).all():
         raise InputError(f"target {goal.tolist()} m is not finite")
+    if args.fastest and (args.duration is not None or args.now):
+        raise InputError("--fastest takes no --duration, and --now is already as fast as the limits allow "
+                         "(jerk-limited): give one of them")
     if args.duration is not None:
         from delta_control.sequencer import MAX_MOVE_S  # (~0.2 s of imports: only when needed)
 
@@ -59,11 +66,13 @@ def run(args: argparse.Namespace) -> int:
     client = MotionClient(args.connect_timeout)
     try:
         t0 = time.monotonic()
-        if args.duration is None and not args.now:
+        if args.duration is None and not args.now and not args.fastest:
             ok, text = client.send(client.pub_target, Point(x=args.x, y=args.y, z=args.z), args.timeout)
         else:  # duration 0 = automatic (--now: as fast as the limits allow)
             msg = cartesian_setpoint_msg(0, 0, goal, np.zeros(3), np.zeros(3))
             msg.points[0].time_from_start = duration_msg(round((args.duration or 0.0) * 1e9))
+            if args.fastest:
+                msg.joint_names = ["fastest"]  # the goal option (docs/ros_interfaces.md)
             ok, text = client.send(client.pub_preempt if args.now else client.pub_timed, msg, args.timeout)
         print(f"delta target: {text}", flush=True)
         if not ok:

@@ -16,6 +16,7 @@ trajectory_node:
     pick_cycles: 1
     speed_fraction: 0.5
     min_move_s: 0.3
+    fastest_torque_margin: 0.85
     check_torque: true
     lead_s: 0.2
     chunk_steps: 10

@@ -6,12 +6,15 @@ Inputs:
   automatically timed move;
 * ``/delta/target_timed`` (``trajectory_msgs/MultiDOFJointTrajectory``): a goal with its
   duration (first point's translation and ``time_from_start``), as ``delta target --duration``
-  sends it;
+  sends it; ``joint_names`` carries options: ``["fastest"]`` asks for the time-optimal timing
+  (``delta target --fastest``; ``time_from_start`` is then ignored);
 * ``/delta/target_preempt`` (same layout as ``/delta/target_timed``; duration 0 = as fast as the
   limits allow): a goal that replaces the running motion and the queue at once, jerk-limited from
   the set-point's state (``delta target --now``);
 * ``/delta/motion`` (``std_msgs/String``): ``home``, ``circle``, ``pick-place`` or ``stop`` (the
-  fastest jerk-limited stop, then hold; queued motions dropped).
+  fastest jerk-limited stop, then hold; queued motions dropped); ``home``, ``circle`` and
+  ``pick-place`` followed by `` fastest`` (``pick-place fastest``) run at the time-optimal timing
+  (TOPP-RA, the torque at ``fastest_torque_margin`` of the limit), approach included.
 
 Every request is planned and checked at once (:class:`delta_control.sequencer.MotionSequencer`):
 a NaN/inf, unreachable or infeasible one is rejected, logged and reported on
@@ -58,6 +61,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from delta_control.loop_monitor import PLANT_STATUS_NAME, LoopMonitor
 from delta_control.sequencer import MOTIONS, MotionSequencer, MotionSettings
+from delta_control.trajectory.time_optimal import FASTEST
 from delta_description import load_robot
 from delta_description.errors import DeltaError, InputError
 from delta_description.ros import interfaces as ifc
@@ -93,6 +97,8 @@ PARAMS = [
     ParamSpec("speed_fraction", float, "automatic goal timing: fraction of the Cartesian speed limit",
               min=0.01, max=1.0),
     ParamSpec("min_move_s", float, "shortest automatically timed move (goals, approaches), s", min=0.05, max=60.0),
+    ParamSpec("fastest_torque_margin", float, "'fastest' motions: fraction of the torque limit the time-optimal plan "
+              "may use (the rest is left to the feedback)", min=0.05, max=1.0),
     ParamSpec("check_torque", bool, "refuse motions whose inverse-dynamics torque exceeds the limit"),
     ParamSpec("lead_s", float, "realtime: send each set-point this long before its stamp, s (the controller "
               "looks it up by the joint state's stamp, so DDS delay does not lag the reference)", min=0.0, max=1.0),
@@ -142,7 +148,8 @@ class TrajectoryNode(Node):
                 circle_center=tuple(p["circle_center"]), pick_position=tuple(p["pick_position"]),
                 circle_radius_m=p["circle_radius_m"], circle_frequency_hz=p["circle_frequency_hz"],
                 circle_cycles=p["circle_cycles"], circle_ramp_s=p["circle_ramp_s"], pick_cycles=p["pick_cycles"],
-                speed_fraction=p["speed_fraction"], min_move_s=p["min_move_s"])
+                speed_fraction=p["speed_fraction"], min_move_s=p["min_move_s"],
+                fastest_torque_margin=p["fastest_torque_margin"])
             start = self.kin.forward(np.asarray(p["initial_position_rad"]))
             self.sequencer = MotionSequencer(self.robot, self.kin, self.dt, settings, start, dynamics)
         self.last_published_k = -1
@@ -222,6 +229,16 @@ class TrajectoryNode(Node):
             self._reject(self.requests, "timed target", str(exc))
             return
         goal, duration = p[0], offsets[0] * 1e-9
+        options = [name.strip().lower() for name in msg.joint_names]
+        unknown = [o for o in options if o != FASTEST]
+        if unknown:
+            self.requests += 1
+            self._reject(self.requests, f"target {goal.tolist()}", f"unknown goal option(s) {unknown} in joint_names; "
+                         f"known: ['{FASTEST}']")
+            return
+        if FASTEST in options:
+            self._submit(f"target {goal.tolist()} fastest", lambda s, k: s.submit_goal(goal, k, duration_s=FASTEST))
+            return
         self._submit(f"target {goal.tolist()} in {duration:g} s",
                      lambda s, k: s.submit_goal(goal, k, duration_s=duration if duration > 0 else None))
 
@@ -237,7 +254,14 @@ class TrajectoryNode(Node):
                      lambda s, k: s.submit_goal(goal, k, duration_s=duration if duration > 0 else None, preempt=True))
 
     def _on_motion(self, msg: String) -> None:
-        name = msg.data.strip()
+        words = msg.data.split()
+        name = words[0] if words else ""
+        fastest = words[1:] == [FASTEST]
+        if len(words) > 1 and (not fastest or name == "stop"):
+            self.requests += 1
+            self._reject(self.requests, f"motion {msg.data.strip()!r}",
+                         f"a motion takes at most the option '{FASTEST}' ('pick-place {FASTEST}'), and 'stop' none")
+            return
         if name == "stop":  # the fastest jerk-limited stop (even while the loop is stalled: it only slows)
             self.requests += 1
             n = self.requests
@@ -257,7 +281,8 @@ class TrajectoryNode(Node):
             self.requests += 1
             self._reject(self.requests, f"motion {name!r}", f"unknown motion; known: {[*MOTIONS, 'stop']}")
             return
-        self._submit(f"motion {name}", lambda s, k: s.submit_motion(name, k))
+        self._submit(f"motion {name}{' ' + FASTEST if fastest else ''}",
+                     lambda s, k: s.submit_motion(name, k, fastest=fastest))
 
     def _report_idle(self) -> None:
         if self.sequencer is None or self.was_idle:
