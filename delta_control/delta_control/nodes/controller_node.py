@@ -35,12 +35,8 @@ from delta_control.loop import build_controller, preview_steps_needed
 from delta_control.reference import ReferenceSample, SetpointBuffer
 from delta_description.errors import DeltaError, InputError
 from delta_description.ros import interfaces as ifc
-from delta_description.ros.convert import (
-    diagnostic_array,
-    joint_setpoint_arrays,
-    joint_state_arrays,
-    joint_state_msg,
-)
+from delta_description.ros.cdr import decode_joint_state, encode_joint_state
+from delta_description.ros.convert import diagnostic_array, joint_setpoint_arrays
 from delta_description.ros.params import ParamSpec, declare_parameters, load_defaults
 from delta_description.ros.run import run_node
 from delta_sim.backend import JointSample
@@ -87,7 +83,7 @@ class ControllerNode(Node):
         self.setpoints = SetpointBuffer()
         self.pending: tuple[int, JointSample] | None = None
         self.pending_since = 0.0
-        self.last_answer: tuple[int, JointState] | None = None
+        self.last_answer: tuple[int, bytes] | None = None
         self.last_setpoint_wall = time.monotonic()
         self.holding_reported = False
         self.waiting_reported = False
@@ -99,9 +95,10 @@ class ControllerNode(Node):
             JointState, ifc.command_topic(p["actuation"]), ifc.CONTROL_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, 10)
         self.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, self._on_setpoint, ifc.CONTROL_QOS)
-        # lockstep: every state must be answered; realtime: answer the newest, drop a backlog
+        # lockstep: every state must be answered; realtime: answer the newest, drop a backlog.
+        # raw: states in and commands out as CDR bytes, the per-tick fast path (delta_description.ros.cdr)
         self.create_subscription(JointState, ifc.JOINT_STATES, self._on_state,
-                                 ifc.CONTROL_QOS if self.lockstep else ifc.LATEST_QOS)
+                                 ifc.CONTROL_QOS if self.lockstep else ifc.LATEST_QOS, raw=True)
         self.create_timer(0.02, self._watchdog)
         self.get_logger().info(f"controller up: {p['controller']} ({p['actuation']}), {p['time_mode']}, "
                                f"{p['rate_hz']:g} Hz")
@@ -124,9 +121,9 @@ class ControllerNode(Node):
             self.get_logger().info("set-points are back")
         self._try_answer()
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, data: bytes) -> None:
         try:
-            t_ns, q, qd, effort = joint_state_arrays(msg, need="p")
+            t_ns, q, qd, effort = decode_joint_state(data, need="p")
         except InputError as exc:
             self._drop("joint state", exc)
             return
@@ -170,7 +167,7 @@ class ControllerNode(Node):
             self.fallbacks += 1
             self.get_logger().warn(f"controller fallback at t = {t_ns * 1e-9:.3f} s: {cmd.note}",
                                    throttle_duration_sec=1.0)
-        out = joint_state_msg(t_ns, effort=cmd.value)
+        out = encode_joint_state(t_ns, effort=cmd.value)
         self.pub.publish(out)
         self.last_answer = (t_ns, out)
 

@@ -31,13 +31,22 @@ def make_executor() -> Executor:
     return SingleThreadedExecutor()
 
 
-def spin_nodes(nodes: Sequence[Node], executor: Executor | None = None) -> None:
-    """Spin ``nodes`` on one executor until shutdown (Ctrl-C / SIGTERM / rclpy.shutdown)."""
+def spin_nodes(nodes: Sequence[Node], executor: Executor | None = None, lean: bool = True) -> None:
+    """Spin ``nodes`` in this thread until shutdown (Ctrl-C / SIGTERM / rclpy.shutdown).
+
+    ``lean`` (the default): subscriptions on a reused wait set, the rest on the executor
+    (:class:`delta_description.ros.spinner.LeanSpinner`); otherwise ``executor.spin()``.
+    """
+    from delta_description.ros.spinner import LeanSpinner
+
     ex = executor or make_executor()
-    for n in nodes:
-        ex.add_node(n)
     try:
-        ex.spin()
+        if lean:
+            LeanSpinner(ex, nodes).spin()
+        else:
+            for n in nodes:
+                ex.add_node(n)
+            ex.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:

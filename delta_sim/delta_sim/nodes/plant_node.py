@@ -49,11 +49,10 @@ from trajectory_msgs.msg import JointTrajectory
 from delta_description import Robot, load_robot
 from delta_description.errors import DeltaError, InputError, ParameterError
 from delta_description.ros import interfaces as ifc
+from delta_description.ros.cdr import decode_joint_state, encode_joint_state
 from delta_description.ros.convert import (
     diagnostic_array,
     joint_setpoint_arrays,
-    joint_state_arrays,
-    joint_state_msg,
     point_stamped_msg,
     time_msg,
 )
@@ -139,8 +138,9 @@ class PlantNode(LifecycleNode):
             self.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, self._on_setpoint, ifc.CONTROL_QOS)
             self.pub_cmd = self.create_publisher(JointState, self.command_topic, ifc.CONTROL_QOS)
         else:
+            # raw: the command's CDR bytes, decoded on the fast path (delta_description.ros.cdr)
             self.create_subscription(JointState, self.command_topic, self._on_command,
-                                     ifc.CONTROL_QOS if self.lockstep_mode else ifc.LATEST_QOS)
+                                     ifc.CONTROL_QOS if self.lockstep_mode else ifc.LATEST_QOS, raw=True)
         self.create_service(Trigger, ifc.PLANT_START, self._on_start)
         if p["autostart"]:
             for step in (self.trigger_configure, self.trigger_activate):
@@ -313,15 +313,16 @@ class PlantNode(LifecycleNode):
         kin = self.kin
         for pub in out.publications:
             s = pub.sample
+            # the state first: the controller's tick starts with it (the rest overlaps its compute)
+            self.pub_state.publish(encode_joint_state(pub.stamp_ns, s.position_rad, s.velocity_rad_s, s.effort_nm))
             if pub.clock and self.pub_clock is not None:
                 self.pub_clock.publish(Clock(clock=time_msg(pub.stamp_ns)))
-            self.pub_state.publish(joint_state_msg(pub.stamp_ns, s.position_rad, s.velocity_rad_s, s.effort_nm))
             if kin is not None:
                 ee = kin.forward(s.position_rad, strict=False)
                 if np.isfinite(ee).all():
                     self.pub_ee.publish(point_stamped_msg(pub.stamp_ns, ee, ifc.BASE_FRAME))
             if pub.command is not None and self.pub_cmd is not None:
-                self.pub_cmd.publish(joint_state_msg(pub.stamp_ns, effort=pub.command))
+                self.pub_cmd.publish(encode_joint_state(pub.stamp_ns, effort=pub.command))
         log = self.get_logger()
         for n in out.notices:
             if n.level == "error":
@@ -373,20 +374,20 @@ class PlantNode(LifecycleNode):
             self._apply(stepper.start())
         return response
 
-    def _parse_command(self, msg: JointState) -> tuple[int, FloatArray] | None:
+    def _parse_command(self, data: bytes) -> tuple[int, FloatArray] | None:
         try:
-            t_ns, _, _, effort = joint_state_arrays(msg, need="e")
+            t_ns, _, _, effort = decode_joint_state(data, need="e")
         except InputError as exc:
             self.rejected_commands += 1
             self.get_logger().warn(f"rejected command #{self.rejected_commands}: {exc}", throttle_duration_sec=1.0)
             return None
         return t_ns, effort
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, data: bytes) -> None:
         stepper = self.stepper
         if stepper is None:
             return
-        parsed = self._parse_command(msg)
+        parsed = self._parse_command(data)
         if parsed is None:
             return
         t_ns, command = parsed
