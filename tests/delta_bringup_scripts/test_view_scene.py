@@ -58,7 +58,7 @@ def _compose(robot: Robot, th: np.ndarray) -> dict[str, np.ndarray]:
         pt, pq = pose[parent]
         v = np.array([*t, 0.0])
         conj = pq * np.array([-1, -1, -1, 1])
-        pose[child] = (pt + quat_mul(quat_mul(pq, v), conj)[:3], quat_mul(pq, q))
+        pose[child] = (pt + quat_mul(quat_mul(pq, v), conj)[:3], quat_mul(pq, np.array(q)))
     return {k: v[0] for k, v in pose.items()}
 
 

@@ -82,13 +82,20 @@ def _theta(theta: Any) -> FloatArray:
 
 
 def robot_figure(robot: Robot, theta: Any) -> RobotFigure:
-    """The figure of ``robot`` at joint angles ``theta`` (3 numbers, rad).
+    """The figure of ``robot`` at joint angles ``theta`` (3 numbers, rad); the last few are cached (the
+    scene, the transforms and the markers of one frame draw the same pose).
 
     Raises:
         InputError: not 3 finite numbers. UnreachableError: no forward solution (the arms cannot
             close the loops at these angles).
     """
     th = _theta(theta)
+    return _figure(robot, float(th[0]), float(th[1]), float(th[2]))
+
+
+@lru_cache(maxsize=8)
+def _figure(robot: Robot, t1: float, t2: float, t3: float) -> RobotFigure:
+    th = np.array([t1, t2, t3])
     kin = kinematics_of(robot)
     g = robot.geometry
     tool = kin.forward(th)
@@ -197,31 +204,47 @@ def quat_z_to(direction: FloatArray) -> FloatArray:
     return out
 
 
-def joint_transforms(robot: Robot, values: dict[str, float]
-                     ) -> list[tuple[str, str, FloatArray, FloatArray]]:
-    """Every URDF joint's transform as ``(parent, child, translation (3,), rotation (x, y, z, w))``:
-    its origin, then its motion by ``values[name]`` (revolute: about the axis, prismatic: along it;
-    a missing value counts as 0)."""
+@lru_cache(maxsize=16)
+def _joint_table(robot: Robot) -> tuple[tuple[UrdfJoint, tuple[float, ...], tuple[float, ...], tuple[float, ...]], ...]:
+    """Per URDF joint: the joint, its origin translation and rotation (x, y, z, w) and its unit axis."""
     out = []
     for j in urdf_joints(robot):
-        t = np.array(j.xyz)
-        q = quat_from_rpy(*j.rpy)
+        n = math.sqrt(sum(c * c for c in j.axis)) or 1.0
+        out.append((j, j.xyz, tuple(float(c) for c in quat_from_rpy(*j.rpy)), tuple(c / n for c in j.axis)))
+    return tuple(out)
+
+
+def joint_transforms(robot: Robot, values: dict[str, float]
+                     ) -> list[tuple[str, str, tuple[float, ...], tuple[float, ...]]]:
+    """Every URDF joint's transform as ``(parent, child, translation (x, y, z), rotation (x, y, z, w))``:
+    its origin, then its motion by ``values[name]`` (revolute: about the axis, prismatic: along it;
+    a missing value counts as 0). Plain floats: this runs for every frame of the live view."""
+    out = []
+    for j, t, q, axis in _joint_table(robot):
         v = values.get(j.name, 0.0)
-        axis = np.array(j.axis)
-        if j.kind in ("revolute", "continuous") and v != 0.0:
+        if v != 0.0 and j.kind in ("revolute", "continuous"):
             h = 0.5 * v
-            q = quat_mul(q, np.array([*(math.sin(h) * axis / np.linalg.norm(axis)), math.cos(h)]))
-        elif j.kind == "prismatic" and v != 0.0:
-            t = t + _rotate(q, axis * v)
+            sh = math.sin(h)
+            q = _qmul(q, (sh * axis[0], sh * axis[1], sh * axis[2], math.cos(h)))
+        elif v != 0.0 and j.kind == "prismatic":
+            d = _qrot(q, (axis[0] * v, axis[1] * v, axis[2] * v))
+            t = (t[0] + d[0], t[1] + d[1], t[2] + d[2])
         out.append((j.parent, j.child, t, q))
     return out
 
 
-def _rotate(q: FloatArray, v: FloatArray) -> FloatArray:
+def _qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz)
+
+
+def _qrot(q: tuple[float, ...], v: tuple[float, float, float]) -> tuple[float, float, float]:
     x, y, z, w = q
-    u = np.array([x, y, z])
-    out: FloatArray = v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
-    return out
+    # v + 2 u x (u x v + w v), u = (x, y, z)
+    cx, cy, cz = y * v[2] - z * v[1] + w * v[0], z * v[0] - x * v[2] + w * v[1], x * v[1] - y * v[0] + w * v[2]
+    return (v[0] + 2.0 * (y * cz - z * cy), v[1] + 2.0 * (z * cx - x * cz), v[2] + 2.0 * (x * cy - y * cx))
 
 
 @lru_cache(maxsize=8)

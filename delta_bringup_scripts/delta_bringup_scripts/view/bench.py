@@ -1,0 +1,149 @@
+"""``delta bench view``: what the live Foxglove view costs the lockstep suite.
+
+One run of ``delta sim`` (lockstep, ctc, 1 kHz), the thesis circle requested over and over;
+phases alternate without and with the view (``python -m delta_bringup_scripts.view.node`` and,
+unless ``--no-client``, the node Foxglove client of tests/js subscribed to every channel, decoding
+one message per topic and second), each ``--phase`` s of wall time after ``--warmup`` s. Per phase:
+simulated steps per wall second (``/clock`` advance / dt), and with the view the scene frames it
+drew per second and the scene messages the client received per second. The view's own start-up
+is outside the measured windows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+JS = Path(__file__).resolve().parents[3] / "tests" / "js"
+
+
+def _reader(proc: subprocess.Popen[str], sink: list[str]) -> threading.Thread:
+    def run() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            sink.append(line)
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+def _wait_line(lines: list[str], pattern: str, timeout_s: float, proc: subprocess.Popen[str]) -> re.Match[str]:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        for line in list(lines):
+            m = re.search(pattern, line)
+            if m:
+                return m
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    raise RuntimeError(f"no line matching {pattern!r} within {timeout_s:g} s: {''.join(lines[-10:])}")
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="delta bench view", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--pairs", type=int, default=3, help="phase pairs (without, with the view; default 3)")
+    parser.add_argument("--phase", type=float, default=15.0, metavar="S", help="measured wall time per phase")
+    parser.add_argument("--warmup", type=float, default=3.0, metavar="S", help="settling time before each phase")
+    parser.add_argument("--no-client", action="store_true", help="run the view without a connected client")
+    args = parser.parse_args(argv)
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    from delta_description.ros import interfaces as ifc
+
+    node_exe = shutil.which("node")
+    use_client = not args.no_client and node_exe is not None and (JS / "node_modules").is_dir()
+    if not args.no_client and not use_client:
+        print("delta bench view: node or tests/js/node_modules missing (npm ci in tests/js): no client", flush=True)
+    sim_lines: list[str] = []
+    sim = subprocess.Popen([sys.executable, "-m", "delta_bringup_scripts.cli", "sim"], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    _reader(sim, sim_lines)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("delta_bench_view", start_parameter_services=False)
+    clock = {"ns": 0}
+
+    def on_clock(m: Any) -> None:
+        clock["ns"] = m.clock.sec * 1_000_000_000 + m.clock.nanosec
+
+    node.create_subscription(Clock, ifc.CLOCK, on_clock, ifc.CONTROL_QOS)
+    pub = node.create_publisher(String, ifc.MOTION, ifc.GOAL_QOS)
+    rows: list[dict[str, Any]] = []
+
+    def spin_for(s: float) -> None:
+        end = time.monotonic() + s
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+
+    try:
+        _wait_line(sim_lines, r"Ctrl-C to stop", 90, sim)
+        spin_for(1.0)
+        for pair in range(args.pairs):
+            for with_view in (False, True):
+                pub.publish(String(data="circle"))
+                view = client = None
+                view_lines: list[str] = []
+                client_lines: list[str] = []
+                if with_view:
+                    view = subprocess.Popen([sys.executable, "-m", "delta_bringup_scripts.view.node", "--port", "0"],
+                                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                    _reader(view, view_lines)
+                    port = _wait_line(view_lines, r"serving ws://127\.0\.0\.1:(\d+)", 30, view).group(1)
+                    if use_client:
+                        client = subprocess.Popen([str(node_exe), str(JS / "view_client.mjs"), f"ws://127.0.0.1:{port}"],
+                                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                                  stderr=subprocess.STDOUT, text=True)
+                        _reader(client, client_lines)
+                        assert client.stdin is not None
+                        client.stdin.write(json.dumps({"op": "subscribe", "topics": ["*"], "every_ms": 1000}) + "\n")
+                        client.stdin.flush()
+                spin_for(args.warmup)
+                c0, t0 = clock["ns"], time.monotonic()
+                spin_for(args.phase)
+                c1, t1 = clock["ns"], time.monotonic()
+                row: dict[str, Any] = {"pair": pair + 1, "view": with_view,
+                                       "steps_per_s": (c1 - c0) / 1e6 / (t1 - t0)}  # 1 kHz: 1 step per ms
+                if client is not None and client.stdin is not None:
+                    client.stdin.write(json.dumps({"op": "counts"}) + "\n")
+                    client.stdin.flush()
+                    time.sleep(0.3)
+                    counts = [json.loads(s) for s in client_lines if '"ev":"counts"' in s]
+                    if counts:
+                        row["client_scene_per_s"] = counts[-1]["counts"].get("/delta/scene", 0) / (
+                            time.monotonic() - t0 + args.warmup)
+                    client.stdin.write(json.dumps({"op": "close"}) + "\n")
+                    client.stdin.flush()
+                    client.wait(timeout=10)
+                if view is not None:
+                    view.terminate()
+                    view.wait(timeout=20)
+                    m = re.search(r"(\d+) frames drawn \((\d+) skipped\)", "".join(view_lines))
+                    if m:
+                        row["frames"], row["skipped"] = int(m.group(1)), int(m.group(2))
+                rows.append(row)
+                extra = "".join(f", {k} {v:.1f}" if isinstance(v, float) else f", {k} {v}"
+                                for k, v in row.items() if k not in ("pair", "view", "steps_per_s"))
+                print(f"pair {row['pair']} {'with   ' if with_view else 'without'} view: "
+                      f"{row['steps_per_s']:7.1f} steps/s{extra}", flush=True)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        sim.terminate()
+        sim.wait(timeout=30)
+    off = [r["steps_per_s"] for r in rows if not r["view"]]
+    on = [r["steps_per_s"] for r in rows if r["view"]]
+    if off and on:
+        mo, mn = sum(off) / len(off), sum(on) / len(on)
+        print(f"lockstep steps/s: without view {mo:.1f}, with view {mn:.1f} ({(mn / mo - 1) * 100:+.1f} %)", flush=True)
+    return 0
