@@ -148,6 +148,28 @@ class DeltaDynamics:
         (th,) = self._check(theta=theta)
         return self._rows(self._mass, th)
 
+    def mass_and_bias(self, theta: ArrayLike, theta_dot: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """``(M(theta), h(theta, theta_dot))`` of one state in one pass (the computed-torque and MPC
+        controllers' every step): the closed-chain configuration is solved once for both, where
+        :meth:`mass_matrix` and :meth:`bias_torque` solve it once each. ``(3,)`` inputs only.
+
+        Returns:
+            ``M`` (3, 3) kg m^2 and ``h = c + G`` (3,) N m.
+        """
+        th = joint_array(theta, "theta", batch=False)
+        thd = joint_array(theta_dot, "theta_dot", batch=False)
+        t = (float(th[0]), float(th[1]), float(th[2]))
+        td = (float(thd[0]), float(thd[1]), float(thd[2]))
+        chain = self.chain
+        pos = chain.positions(t)
+        s = np.array([chain.velocities(pos, e)[0] for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]).T
+        q = np.array(pos[0])
+        v = np.array(chain.velocities(pos, td)[0])
+        m = s.T @ pin.crba(self._model, self._data2, q) @ s
+        a = pin.constraintDynamics(self._model, self._data, q, v, np.zeros(12), self._cms, self._cds, self._prox)
+        h = -(m @ np.array((a[3], a[6], a[9])))
+        return m, h
+
     def gravity_torque(self, theta: ArrayLike) -> FloatArray:
         """``G(theta)``, N m: the torque that holds the robot still (negative where it lifts)."""
         (th,) = self._check(theta=theta)

@@ -107,6 +107,18 @@ def test_inverse_is_the_inverse_of_forward(robot: Robot, rng: np.random.Generato
         assert np.all(np.linalg.eigvalsh(m) > 0.0)
 
 
+def test_one_pass_mass_and_bias_equals_the_two_calls(robot: Robot, rng: np.random.Generator) -> None:
+    """The controllers' fused call solves the same chain state with the same Pinocchio calls, so
+    it must agree to round-off (in fact bit for bit: same operations in the same order)."""
+    dyn = DeltaDynamics(robot, include_actuator_inertia=True)
+    for th, thd, _, _ in random_states(robot, rng, 10):
+        m, h = dyn.mass_and_bias(th, thd)
+        np.testing.assert_allclose(m, dyn.mass_matrix(th), rtol=0.0, atol=1e-15)
+        np.testing.assert_allclose(h, dyn.bias_torque(th, thd), rtol=1e-15, atol=1e-14)
+    with pytest.raises(InputError):
+        dyn.mass_and_bias(np.zeros((2, 3)), np.zeros((2, 3)))
+
+
 def test_actuator_inertia_adds_to_the_diagonal(thesis_robot: Robot) -> None:
     plain, geared = DeltaDynamics(thesis_robot), DeltaDynamics(thesis_robot, include_actuator_inertia=True)
     a = thesis_robot.actuator

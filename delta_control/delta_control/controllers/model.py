@@ -55,9 +55,8 @@ class ControllerModel:
 
     def mass_and_bias(self, theta: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``M(theta)`` (3, 3) kg m^2 and ``h(theta, omega) + f(omega)`` (3,) N m."""
-        m = np.asarray(self.dynamics.mass_matrix(theta), dtype=np.float64)
-        a0 = np.asarray(self.dynamics.forward(theta, omega, self._zero), dtype=np.float64)
-        bias: FloatArray = -(m @ a0) + self.friction(omega)
+        m, h = self.dynamics.mass_and_bias(theta, omega)
+        bias: FloatArray = h + self.friction(omega)
         return m, bias
 
     def gravity(self, theta: FloatArray) -> FloatArray:
