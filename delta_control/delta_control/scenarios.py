@@ -14,6 +14,10 @@
 ``pick-place``         the standard 25/305/25 mm cycle with rounded corners, there and back.
 ``hold``               hold the 20 deg pose against gravity; a +1 N m torque pulse on joint 1
                        for 0.1 s at t = 0.2 s.
+``conveyor``           items on a straight belt (0.2 m/s by default, seeded lateral positions
+                       and arrival jitter) picked while moving with them and placed at a fixed
+                       point (:mod:`delta_control.conveyor`); metrics: picks/min, missed items,
+                       tool-to-item error during the pick dwells.
 =====================  =====================================================================
 
 Which gains ``--controller pid`` uses: table 5.3 for thesis-step20, table 5.5 (volts) on the
@@ -47,6 +51,7 @@ from delta_control.controllers.mpc import MPCController
 from delta_control.controllers.pdg import PDGravityController
 from delta_control.controllers.pid import PIDController
 from delta_control.controllers.presets import PID_PRESETS
+from delta_control.cycle import CYCLE_TAIL_S, cycle_metrics, fastest_setup
 from delta_control.metrics import StepSpec, bang_bang_times, compute_metrics, torque_limited_step_bound
 from delta_control.reference import ReferenceTable
 from delta_control.runner import Disturbance, RunLog, run_closed_loop
@@ -54,6 +59,7 @@ from delta_control.trajectory.base import Trajectory
 from delta_control.trajectory.cartesian import CircleTrajectory, PickPlaceCycle
 from delta_control.trajectory.feasibility import FeasibilityReport, plan
 from delta_control.trajectory.joint import PulseTrainJointReference, StepJointReference
+from delta_control.trajectory.time_optimal import DEFAULT_TORQUE_MARGIN
 from delta_description import Robot
 from delta_description.errors import ParameterError
 from delta_description.validation import FloatArray
@@ -79,15 +85,17 @@ class ScenarioSetup:
     disturbance: Disturbance | None = None
     pid_preset: str = "thesis_table_5_6"
     notes: str = ""
+    #: more metrics of the run: called with the true tool positions (K, 3) at the log's times (K,)
+    extra_metrics: Callable[[FloatArray, FloatArray], dict[str, Any]] | None = None
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A named scenario: ``build(robot, kinematics, short)`` makes its setup."""
+    """A named scenario: ``build(robot, kinematics, short, **options)`` makes its setup."""
 
     name: str
     description: str
-    build: Callable[[Robot, Any, bool], ScenarioSetup]
+    build: Callable[..., ScenarioSetup]
 
 
 def _home(kin: Any) -> tuple[FloatArray, FloatArray]:
@@ -149,6 +157,40 @@ def _hold(robot: Robot, kin: Any, short: bool) -> ScenarioSetup:
                          notes="+1 N m on shoulder_1 during [0.2, 0.3) s")
 
 
+def _conveyor(robot: Robot, kin: Any, short: bool, speed_m_s: float = 0.2, items: int | None = None,
+              seed: int = 0, period_s: float = 1.5, jitter_s: float = 0.3, dwell_s: float = 0.1) -> ScenarioSetup:
+    """Belt along +x, ``hover`` above it below the 20 deg pose, items from its upstream end;
+    the place point beside the belt."""
+    from delta_control.conveyor import (
+        Belt,
+        ConveyorPicker,
+        PickSettings,
+        conveyor_metrics,
+        schedule_picks,
+        seeded_items,
+    )
+    from delta_sim.dynamics import DeltaDynamics
+
+    _, p_home = _home(kin)
+    size = (robot.geometry.upper_arm_length + robot.geometry.forearm_length) / 1.018  # 1 on the thesis robot
+    z = float(p_home[2]) - 0.05 * size
+    belt = Belt(origin=(float(p_home[0]) - 0.35 * size, float(p_home[1]) - 0.08 * size, z), direction=(1.0, 0.0, 0.0),
+                speed_m_s=speed_m_s, width_m=0.1 * size)
+    place = (float(p_home[0]) - 0.15 * size, float(p_home[1]) + 0.1 * size, z + 0.03)
+    picker = ConveyorPicker(robot, kin, 1e-3, belt.velocity(robot), PickSettings(place, dwell_s=dwell_s),
+                            DeltaDynamics(robot))
+    n = items if items is not None else (3 if short else 8)
+    schedule = schedule_picks(picker, seeded_items(belt, n, period_s, seed, jitter_s=jitter_s))
+    th0 = np.asarray(kin.inverse(np.asarray(place)), dtype=np.float64)
+
+    def metrics(t: FloatArray, tool: FloatArray) -> dict[str, Any]:
+        return {"conveyor": conveyor_metrics(schedule, t, tool)}
+
+    return ScenarioSetup(schedule.trajectory, th0, (0.0, schedule.trajectory.duration), extra_metrics=metrics,
+                         notes=f"belt {speed_m_s:g} m/s along +x at z = {z:.4f} m, {n} items every {period_s:g} s "
+                               f"(+ up to {jitter_s:g} s, seed {seed}), place {np.round(place, 4).tolist()} m")
+
+
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("thesis-step20", "all joints 0 -> 20 deg below horizontal (sec. 5.7, table 5.3 PD)", _step20),
     Scenario("thesis-motor-pulse", "DC-motor plant, pulse train 20 <-> 30 deg, volts (sec. 5.9, table 5.5)",
@@ -157,6 +199,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
     Scenario("thesis-step10", "q1 +10 deg from the 20 deg pose (sec. 5.13, tables 5.6/5.7)", _step10),
     Scenario("pick-place", "25 mm up, 305 mm across, 25 mm down and back, rounded corners", _pick_place),
     Scenario("hold", "hold the 20 deg pose; 1 N m, 0.1 s torque pulse on joint 1", _hold),
+    Scenario("conveyor", "pick items from a moving belt (0.2 m/s), place them beside it", _conveyor),
 )}
 
 
@@ -239,7 +282,8 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
                  model_error: float = 0.0, rate_hz: float = 1000.0, mode: PlantMode | None = None,
                  short: bool = False, encoder_quantization: bool = True,
                  controller_options: dict[str, Any] | None = None, friction_scale: float = 1.0,
-                 measurement_delay_steps: int = 0) -> ScenarioResult:
+                 measurement_delay_steps: int = 0, scenario_options: dict[str, Any] | None = None,
+                 fastest: bool = False, torque_margin: float = DEFAULT_TORQUE_MARGIN) -> ScenarioResult:
     """Run scenario ``name`` with ``controller`` on ``robot`` (default: the thesis robot).
 
     Args:
@@ -250,6 +294,12 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
         friction_scale: the *plant's* joint friction (viscous and Coulomb) is ``robot.friction``
             times this; the controller's model keeps ``robot.friction`` (unmodelled friction).
         measurement_delay_steps: the controller sees each reading this many periods late.
+        scenario_options: keyword arguments of the scenario's builder (``conveyor``: ``speed_m_s``,
+            ``items``, ``seed``, ``period_s``, ``jitter_s``, ``dwell_s``).
+        fastest: the scenario's path at its time-optimal timing (TOPP-RA through the nominal robot's
+            dynamics, the torque at ``torque_margin`` of the limit; :mod:`delta_control.cycle`),
+            evaluated over the whole motion. Cycle scenarios (``pick-place``, any ``fastest`` run)
+            run ``CYCLE_TAIL_S`` past their end and report ``metrics["cycle"]``.
     """
     from delta_description import load_robot
     from delta_kinematics import DeltaKinematics
@@ -264,10 +314,14 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
         raise ParameterError(f"rate must be > 0 Hz, got {rate_hz!r}")
     robot = load_robot() if robot is None else robot
     kin = DeltaKinematics.from_robot(robot)
-    setup = SCENARIOS[name].build(robot, kin, short)
+    setup = SCENARIOS[name].build(robot, kin, short, **(scenario_options or {}))
+    if fastest:
+        setup = fastest_setup(setup, robot, kin, DeltaDynamics(robot), torque_margin)
+    is_cycle = fastest or name == "pick-place"
     plant_mode: PlantMode = setup.mode if mode is None else mode
     dt = 1.0 / rate_hz
-    samples, feas = plan(setup.trajectory, robot, kin, dt, dynamics=DeltaDynamics(robot))
+    samples, feas = plan(setup.trajectory, robot, kin, dt, dynamics=DeltaDynamics(robot),
+                         duration_s=setup.trajectory.duration + (CYCLE_TAIL_S if is_cycle else 0.0))
     if not (math.isfinite(friction_scale) and friction_scale >= 0):
         raise ParameterError(f"friction scale must be finite and >= 0, got {friction_scale!r}")
     plant_robot = robot.with_payload(robot.inertia.payload_mass + payload_kg)
@@ -290,6 +344,10 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
     if log.kind == "torque":
         excess = np.max(np.abs(log.command)) - robot.limits.torque_limit_nm
         metrics["torque_limit_violation_nm"] = float(max(0.0, excess))
+    if setup.extra_metrics is not None:
+        metrics.update(setup.extra_metrics(log.t, log.cartesian_true))
+    if is_cycle:
+        metrics["cycle"] = cycle_metrics(log, setup.trajectory)
     bound = step_bound(robot, setup)
     if bound is not None:
         metrics["torque_limited_bound"] = bound
@@ -305,7 +363,8 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
               "measurement_delay_steps": measurement_delay_steps,
               "controller_options": dict(controller_options or {}), "pid_preset": (
                   ("thesis_table_5_5" if plant_mode == "motor" else setup.pid_preset) if controller == "pid" else None),
-              "notes": setup.notes}
+              "scenario_options": dict(scenario_options or {}), "fastest": fastest,
+              "torque_margin": torque_margin if fastest else None, "notes": setup.notes}
     return ScenarioResult(name, controller, robot.name, setup, feas, log, metrics, config)
 
 

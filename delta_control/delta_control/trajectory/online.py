@@ -100,14 +100,20 @@ class OnlineSettings:
             control grid).
         max_iterations: most limit-lowering rounds before the feasibility check decides.
         max_duration_s: longest online trajectory, s.
+        limit_fraction: the iteration aims at this fraction of each limit, so that the result
+            sampled on any grid phase (a pick is sampled again inside a longer chain, offset by
+            a fraction of a tick) still passes the check at the full limit.
     """
 
     jerk_time_s: float = 0.02
     coarse_dt_s: float = 0.004
     max_iterations: int = 12
     max_duration_s: float = 60.0
+    limit_fraction: float = 0.99
 
     def __post_init__(self) -> None:
+        if not 0.5 <= check_finite("OnlineSettings.limit_fraction", self.limit_fraction) <= 1.0:
+            raise ParameterError(f"OnlineSettings.limit_fraction must be in [0.5, 1], got {self.limit_fraction!r}")
         for name in ("jerk_time_s", "coarse_dt_s", "max_duration_s"):
             object.__setattr__(self, name, check_positive(f"OnlineSettings.{name}", getattr(self, name)))
         if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int) \
@@ -277,19 +283,23 @@ class OnlinePlanner:
         return CartesianLimits(v, a, a / self.settings.jerk_time_s)
 
     def _ratios(self, samples: TrajectorySamples) -> tuple[float, float]:
-        """How far the samples exceed (> 1) the speed limits and the acceleration/torque limits."""
+        """How far the samples exceed (> 1) ``limit_fraction`` of the speed limits and of the
+        acceleration/torque limits."""
         lim = self.robot.limits
-        r_speed = max(float(np.max(np.abs(samples.joint_velocity))) / lim.joint_speed_max_rad_s,
-                      float(np.max(np.linalg.norm(samples.cartesian_velocity, axis=1))) / lim.cartesian_speed_max_m_s)
-        r_acc = float(np.max(np.abs(samples.joint_acceleration))) / lim.joint_acceleration_max_rad_s2
+        f = self.settings.limit_fraction
+        r_speed = max(float(np.max(np.abs(samples.joint_velocity))) / (f * lim.joint_speed_max_rad_s),
+                      float(np.max(np.linalg.norm(samples.cartesian_velocity, axis=1)))
+                      / (f * lim.cartesian_speed_max_m_s))
+        r_acc = float(np.max(np.abs(samples.joint_acceleration))) / (f * lim.joint_acceleration_max_rad_s2)
         if self.dynamics is not None:
             th = samples.joint_position
             tau = np.abs(inverse_dynamics_batch(self.dynamics, th, samples.joint_velocity, samples.joint_acceleration))
-            over = tau > lim.torque_limit_nm
+            tau_max = f * lim.torque_limit_nm
+            over = tau > tau_max
             if over.any():
                 zeros = np.zeros_like(th)
                 g = np.abs(inverse_dynamics_batch(self.dynamics, th, zeros, zeros))
-                room = np.maximum(lim.torque_limit_nm - g[over], 1e-3 * lim.torque_limit_nm)
+                room = np.maximum(tau_max - g[over], 1e-3 * tau_max)
                 r_acc = max(r_acc, float(np.max((tau[over] - g[over]) / room)))
         return r_speed, r_acc
 
@@ -318,15 +328,20 @@ class OnlinePlanner:
         s = self.settings
         traj = RuckigTrajectory(start, target, box, minimum_duration_s=minimum_duration_s, stop=stop)
         rounds = 0
+        fine = False  # coarse grid first; once that passes, the control grid (peaks between coarse samples)
         while rounds < s.max_iterations:
             rounds += 1
             if traj.duration > s.max_duration_s:
                 raise LimitError(f"the online trajectory would take {traj.duration:.3g} s, longer than the longest "
                                  f"move, {s.max_duration_s:g} s")
-            t = np.append(np.arange(0.0, traj.duration, s.coarse_dt_s), traj.duration)
+            step = self.dt if fine else s.coarse_dt_s
+            t = np.append(np.arange(0.0, traj.duration, step), traj.duration)
             r_speed, r_acc = self._ratios(sample_trajectory(traj, self.kin, t))
             if r_speed <= 1.0 and r_acc <= 1.0:
-                break
+                if fine:
+                    break
+                fine = True
+                continue
             box = box.scaled(velocity=0.97 / r_speed if r_speed > 1.0 else 1.0,
                              acceleration=0.97 / r_acc if r_acc > 1.0 else 1.0)
             traj = RuckigTrajectory(start, target, box, minimum_duration_s=minimum_duration_s, stop=stop)
