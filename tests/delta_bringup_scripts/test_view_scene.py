@@ -108,3 +108,15 @@ def test_scene_refuses_bad_input_and_encodes(thesis_robot: Robot) -> None:
     assert len(full) - len(bare) > 2 * 50 * 27
     assert len(trails_update(desired_trail=trail).encode()) > 50 * 27
     assert len(frame_transforms(thesis_robot, th, stamp_ns=5).encode()) > 0
+
+
+def test_shipped_foxglove_layout_is_current() -> None:
+    """The layout file in the repository is what view.layout builds (regenerate: python -m
+    delta_bringup_scripts.view.layout) and names the view's channels."""
+    from delta_bringup_scripts.view.layout import LAYOUT_FILE, layout_json
+
+    text = LAYOUT_FILE.read_text(encoding="utf-8")
+    assert text == layout_json()
+    for topic in ("/delta/scene", "/delta/scene_trails", "/robot_description", "/delta/target", "/delta/view/circle",
+                  "/delta/joint_states.effort[0]", "/diagnostics"):
+        assert topic in text
