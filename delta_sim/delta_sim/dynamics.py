@@ -105,6 +105,18 @@ class DeltaDynamics:
         m_tree = pin.crba(self._model, self._data2, qa)
         return np.asarray(s.T @ m_tree @ s)
 
+    def _mass_bias(self, t: tuple[float, float, float], td: tuple[float, float, float]
+                   ) -> tuple[FloatArray, FloatArray]:
+        """``M`` and ``h`` for floats: the chain solved once for the basis and the velocity."""
+        chain = self.chain
+        pos = chain.positions(t)
+        s = np.array([chain.velocities(pos, e)[0] for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]).T
+        q = np.array(pos[0])
+        v = np.array(chain.velocities(pos, td)[0])
+        m = s.T @ pin.crba(self._model, self._data2, q) @ s
+        a = pin.constraintDynamics(self._model, self._data, q, v, np.zeros(12), self._cms, self._cds, self._prox)
+        return m, -(m @ np.array((a[3], a[6], a[9])))
+
     # ----- public API ---------------------------------------------------------------------
     @staticmethod
     def _rows(fn: Callable[..., FloatArray], *arrays: FloatArray) -> FloatArray:
@@ -137,9 +149,8 @@ class DeltaDynamics:
 
         def one(t: tuple[float, float, float], td: tuple[float, float, float],
                 tdd: tuple[float, float, float]) -> FloatArray:
-            m = self._mass(t)
-            a0 = np.array(self._accel(t, td, (0.0, 0.0, 0.0)))
-            return np.asarray(m @ (np.array(tdd) - a0))
+            m, h = self._mass_bias(t, td)
+            return np.asarray(m @ np.array(tdd) + h)
 
         return self._rows(one, th, thd, thdd)
 
@@ -158,17 +169,9 @@ class DeltaDynamics:
         """
         th = joint_array(theta, "theta", batch=False)
         thd = joint_array(theta_dot, "theta_dot", batch=False)
-        t = (float(th[0]), float(th[1]), float(th[2]))
-        td = (float(thd[0]), float(thd[1]), float(thd[2]))
-        chain = self.chain
-        pos = chain.positions(t)
-        s = np.array([chain.velocities(pos, e)[0] for e in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]).T
-        q = np.array(pos[0])
-        v = np.array(chain.velocities(pos, td)[0])
-        m = s.T @ pin.crba(self._model, self._data2, q) @ s
-        a = pin.constraintDynamics(self._model, self._data, q, v, np.zeros(12), self._cms, self._cds, self._prox)
-        h = -(m @ np.array((a[3], a[6], a[9])))
-        return m, h
+        a, b, c = th.tolist()
+        ad, bd, cd = thd.tolist()
+        return self._mass_bias((a, b, c), (ad, bd, cd))
 
     def gravity_torque(self, theta: ArrayLike) -> FloatArray:
         """``G(theta)``, N m: the torque that holds the robot still (negative where it lifts)."""
