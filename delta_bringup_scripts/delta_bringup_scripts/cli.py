@@ -31,6 +31,8 @@ COMMANDS: dict[str, str] = {
     "demo": "demo",
     "run": "run",
     "report": "report",
+    "sweep": "sweep",
+    "tune": "tune",
     "sim": "sim",
     "hw": "hw",
     "driver-emulator": "driver_emulator",

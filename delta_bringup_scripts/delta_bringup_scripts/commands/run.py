@@ -27,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("torque", "motor"), default=None,
                         help="override the scenario's plant mode")
     parser.add_argument("--short", action="store_true", help="the shortened run the tests use")
+    parser.add_argument("--gains", type=Path, default=None, metavar="FILE",
+                        help="the controller's gains from a gain file (written by delta tune)")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the metrics as JSON")
     parser.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write the figures (PNG) here")
 
@@ -55,8 +57,18 @@ def run(args: argparse.Namespace) -> int:
     from delta_control.scenarios import run_scenario
 
     robot = robot_from_args(args)
+    options = None
+    if args.gains is not None:
+        from delta_control.controllers.gain_file import load_gain_file
+        from delta_description.errors import ParameterError
+
+        gf = load_gain_file(args.gains)
+        if gf.controller != args.controller:
+            raise ParameterError(f"{args.gains} holds {gf.controller} gains, but --controller is {args.controller}")
+        options = dict(gf.gains)
     res = run_scenario(args.scenario, args.controller, robot, payload_kg=args.payload,
-                       model_error=args.model_error, rate_hz=args.rate, mode=args.mode, short=args.short)
+                       model_error=args.model_error, rate_hz=args.rate, mode=args.mode, short=args.short,
+                       controller_options=options)
     print_metrics(res.metrics, f"{args.scenario} / {args.controller} / {robot.name} "
                                f"(payload {args.payload} kg, model error {args.model_error:+.0%}, "
                                f"{args.rate:g} Hz, {res.config['mode']} mode)")
