@@ -16,6 +16,7 @@ TARGETS: dict[str, str] = {
     "mpc": "delta_control.bench:main",
     "record": "delta_bringup_scripts.bag.bench:main",
     "hw": "delta_sim.hardware.bench:main",
+    "sweep": "delta_control.sweep.bench:main",
     "view": "delta_bringup_scripts.view.bench:main",
 }
 
