@@ -68,8 +68,12 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
-def generate(out_md: Path, figures: Path, short: bool = False, log: Any = print) -> Path:
-    """Run everything, write the figures under ``figures`` and the report at ``out_md``."""
+def generate(out_md: Path, figures: Path, short: bool = False, log: Any = print, tuning_budget: int = 45,
+             cluster: Any = None) -> Path:
+    """Run everything, write the figures under ``figures`` and the report at ``out_md``.
+
+    ``tuning_budget`` runs per row of the tuning section (section 7, on the Dask ``cluster``,
+    default a local one; :mod:`delta_control.sweep.tuning_report`)."""
     t_start = time.perf_counter()
     runs = _run_all(short, log)
     figures.mkdir(parents=True, exist_ok=True)
@@ -304,6 +308,9 @@ def generate(out_md: Path, figures: Path, short: bool = False, log: Any = print)
               "estimate (see docs/controllers.md); the same code and gains run both robots. Solve times are "
               "wall-clock on a shared 2-core VM: a p99 far above the timing pass means another job was running "
               "(`delta bench mpc` repeats the measurement; docs/benchmarks.md has the recorded numbers).\n")
+    from delta_control.sweep.tuning_report import run_tuning, section
+
+    md.append("\n" + section(run_tuning(short, tuning_budget, cluster, out_md.parent / "tuned_gains", log)))
     md.append(f"\n_Report generated in {time.perf_counter() - t_start:.0f} s._\n")
     out_md.parent.mkdir(parents=True, exist_ok=True)
     out_md.write_text("\n".join(md), encoding="utf-8")

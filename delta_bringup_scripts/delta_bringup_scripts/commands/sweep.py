@@ -24,6 +24,8 @@ def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
                         help="an existing Dask scheduler (default: a local cluster, one worker process per core)")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="worker processes of the local cluster (default: the number of cores)")
+    parser.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                        help="wait this long for --cluster's scheduler and a worker (default 10 s)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,7 +85,7 @@ class ProgressBar:
 def cluster_from_args(args: argparse.Namespace) -> Any:
     from delta_control.sweep.engine import ClusterConfig
 
-    return ClusterConfig(address=args.cluster, workers=args.workers)
+    return ClusterConfig(address=args.cluster, workers=args.workers, connect_timeout_s=args.connect_timeout)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -103,8 +103,11 @@ class Engine:
         cfg.check()
         if cfg.address is None:
             n = cfg.workers or os.cpu_count() or 1
+            # No dashboard; the scheduler's HTTP endpoint (health, metrics) on a free loopback port.
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                         dashboard_address=None, silence_logs=logging.ERROR)
+                                         dashboard_address=None, silence_logs=logging.ERROR,
+                                         scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+                                         preload=["delta_control.sweep.worker_setup"])
             self.client = Client(self._cluster)
         else:
             try:
