@@ -51,7 +51,7 @@ from delta_control.controllers.mpc import MPCController
 from delta_control.controllers.pdg import PDGravityController
 from delta_control.controllers.pid import PIDController
 from delta_control.controllers.presets import PID_PRESETS
-from delta_control.cycle import CYCLE_TAIL_S, cycle_metrics, fastest_setup
+from delta_control.cycle import CYCLE_TAIL_S, cycle_metrics, fastest_controller_options, fastest_setup
 from delta_control.metrics import StepSpec, bang_bang_times, compute_metrics, torque_limited_step_bound
 from delta_control.reference import ReferenceTable
 from delta_control.runner import Disturbance, RunLog, run_closed_loop
@@ -317,6 +317,7 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
     setup = SCENARIOS[name].build(robot, kin, short, **(scenario_options or {}))
     if fastest:
         setup = fastest_setup(setup, robot, kin, DeltaDynamics(robot), torque_margin)
+        controller_options = fastest_controller_options(controller, controller_options)
     is_cycle = fastest or name == "pick-place"
     plant_mode: PlantMode = setup.mode if mode is None else mode
     dt = 1.0 / rate_hz

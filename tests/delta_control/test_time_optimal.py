@@ -123,9 +123,11 @@ def test_fastest_other_paths_thesis_robot(thesis_robot: Robot) -> None:
         assert fast.space == traj.space
         _verify(fast, thesis_robot, kin, dyn, 0.8)
         assert fast.duration < traj.duration
-        # same end points, at rest
-        a, b = traj.evaluate(np.array([0.0, traj.duration]))[0], fast.evaluate(np.array([0.0, fast.duration]))[0]
-        np.testing.assert_allclose(b, a, atol=1e-9)
+        # same end points, at rest, and held before and after
+        a = traj.evaluate(np.array([0.0, traj.duration]))[0]
+        b = fast.evaluate(np.array([-1.0, 0.0, fast.duration, fast.duration + 1.0]))
+        np.testing.assert_allclose(b[0], a[[0, 0, 1, 1]], atol=1e-9)
+        assert not np.any(b[1][[0, 3]]) and not np.any(b[2][[0, 3]])
 
 
 def test_straight_line_speed_limited_time_is_the_trapezoid_bound(thesis_robot: Robot) -> None:

@@ -12,13 +12,9 @@ from delta_control.trajectory.joint import (
     TrapezoidalJointTrajectory,
     cubic_coefficients,
 )
-from delta_control.trajectory.time_optimal import (
-    FASTEST,
-    TimeOptimalSettings,
-    TimeOptimalTrajectory,
-    is_fastest,
-    time_optimal,
-)
+
+# (the function time_optimal is not re-exported: it would shadow its module's name here)
+from delta_control.trajectory.time_optimal import FASTEST, TimeOptimalSettings, TimeOptimalTrajectory, is_fastest
 from delta_control.trajectory.timescaling import (
     CubicTimeScaling,
     QuinticTimeScaling,
@@ -54,5 +50,4 @@ __all__ = [
     "is_fastest",
     "plan",
     "sample_trajectory",
-    "time_optimal",
 ]

@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -75,6 +75,9 @@ if TYPE_CHECKING:
 FASTEST = "fastest"
 #: How far inside each target the first solve starts (fraction of the target), see ``_Bounds``.
 GRID_ALLOWANCE = {"torque": 0.006, "speed": 0.001, "tool_speed": 0.001, "accel": 0.012}
+#: A bound lowered after the check is lowered by the excess and this much more (fraction): the
+#: check samples every ``check_dt``, and between them the excess can be a little larger.
+LOWER_EXTRA = 0.004
 #: Default fraction of the torque limit a time-optimal plan may use (see the module docstring).
 DEFAULT_TORQUE_MARGIN = 0.85
 
@@ -98,6 +101,9 @@ class TimeOptimalSettings:
         min_grid_points, max_grid_points: bounds on the TOPP-RA grid of each moving piece.
         check_dt: period of the check of the result, s.
         max_resolves: how often a piece is solved again with a lowered bound after the check.
+        smoothing_s: width of the moving average that turns TOPP-RA's bang-bang path acceleration
+            into ramps (:class:`PathProfile`), s; each moving piece takes that much longer. 0 =
+            the raw profile.
     """
 
     torque_margin: float = DEFAULT_TORQUE_MARGIN
@@ -109,8 +115,9 @@ class TimeOptimalSettings:
     grid_spacing_rad: float = 1e-3
     min_grid_points: int = 100
     max_grid_points: int = 4000
-    check_dt: float = 5e-4
+    check_dt: float = 2.5e-4
     max_resolves: int = 4
+    smoothing_s: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("torque_margin", "speed_margin", "acceleration_margin"):
@@ -123,6 +130,10 @@ class TimeOptimalSettings:
             if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0.0):
                 raise ParameterError(f"{name} must be a positive number, got {v!r}")
             object.__setattr__(self, name, float(v))
+        sm = self.smoothing_s
+        if isinstance(sm, bool) or not isinstance(sm, int | float) or not (math.isfinite(sm) and 0.0 <= sm <= 1.0):
+            raise ParameterError(f"smoothing_s must be in [0, 1] s, got {sm!r}")
+        object.__setattr__(self, "smoothing_s", float(sm))
         for name, lo in (("min_grid_points", 3), ("max_grid_points", 3), ("max_resolves", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
@@ -213,15 +224,25 @@ def joint_path(path: SplinePath, kinematics: DeltaKinematics, s: FloatArray) -> 
 # ----- the time profile ----------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class PathProfile:
-    """``s(t)`` with constant ``sdd`` between grid points: ``s_i``, ``sd_i`` and the times ``t_i``."""
+    """``s(t)`` with constant ``sdd`` between grid points (``s_i``, ``sd_i``, times ``t_i``), optionally
+    smoothed by a moving average of width ``smoothing_s``.
+
+    The raw profile is TOPP-RA's: bang-bang, its acceleration jumping between bounds (and
+    chattering along the velocity limit curve, grid interval by grid interval). Smoothed, the
+    path position is the box average ``s_w(t) = (1/w) int_{t-w}^{t} s``, so ``sd_w`` and ``sdd_w``
+    are the same averages of ``sd`` and ``sdd`` (exact, from the piecewise-polynomial ``s``):
+    ``sdd_w`` is continuous with a jerk of at most ``|jump of sdd| / w``, and the piece takes
+    ``w`` longer (it starts ``w / 2`` earlier and ends ``w / 2`` later, in the raw time).
+    """
 
     s: FloatArray
     sd: FloatArray
     t: FloatArray
     sdd: FloatArray
+    smoothing_s: float = 0.0
 
     @classmethod
-    def from_grid(cls, s: FloatArray, sd: FloatArray) -> PathProfile:
+    def from_grid(cls, s: FloatArray, sd: FloatArray, smoothing_s: float = 0.0) -> PathProfile:
         ds = np.diff(s)
         sd = np.maximum(np.asarray(sd, dtype=np.float64), 0.0)
         mean = sd[1:] + sd[:-1]
@@ -230,21 +251,57 @@ class PathProfile:
             raise LimitError(f"time-optimal profile stands still at path position s = {s[k]:.6g} (no feasible speed)")
         dt = 2.0 * ds / mean
         sdd = (sd[1:] ** 2 - sd[:-1] ** 2) / (2.0 * ds)
-        return cls(np.asarray(s, dtype=np.float64), sd, np.concatenate([[0.0], np.cumsum(dt)]), sdd)
+        return cls(np.asarray(s, dtype=np.float64), sd, np.concatenate([[0.0], np.cumsum(dt)]), sdd,
+                   float(smoothing_s))
+
+    @property
+    def raw_duration(self) -> float:
+        """TOPP-RA's time for the piece, s."""
+        return float(self.t[-1])
 
     @property
     def duration(self) -> float:
-        return float(self.t[-1])
+        return self.raw_duration + self.smoothing_s
 
-    def evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``s, sd, sdd`` at times ``t`` (clipped into ``[0, duration]``)."""
-        tc = np.clip(t, 0.0, self.duration)
+    def _raw(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``int_0^t s``, ``s``, ``sd``, ``sdd`` of the raw profile at any ``t`` (at rest outside it)."""
+        T, L = self.raw_duration, float(self.s[-1])
+        tc = np.clip(t, 0.0, T)
         i = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.s.size - 2)
         tau = tc - self.t[i]
         a = self.sdd[i]
-        sd = self.sd[i] + a * tau
-        s = self.s[i] + self.sd[i] * tau + 0.5 * a * tau**2
-        return np.minimum(s, self.s[-1]), np.maximum(sd, 0.0), a
+        s0, v0 = self.s[i], self.sd[i]
+        sd = np.maximum(v0 + a * tau, 0.0)
+        pos = np.minimum(s0 + v0 * tau + 0.5 * a * tau**2, L)
+        if self._integral is None:  # pragma: no cover - set in __post_init__
+            raise InputError("profile integral missing")
+        integ = self._integral[i] + s0 * tau + 0.5 * v0 * tau**2 + a * tau**3 / 6.0
+        before, after = t < 0.0, t > T
+        integ = np.where(before, 0.0, np.where(after, self._integral[-1] + L * (t - T), integ))
+        pos = np.where(before, 0.0, np.where(after, L, pos))
+        sd = np.where(before | after, 0.0, sd)
+        a = np.where(before | after, 0.0, a)
+        return integ, pos, sd, a
+
+    def __post_init__(self) -> None:
+        dt = np.diff(self.t)
+        s0, v0, a = self.s[:-1], self.sd[:-1], self.sdd
+        pieces = s0 * dt + 0.5 * v0 * dt**2 + a * dt**3 / 6.0
+        object.__setattr__(self, "_integral", np.concatenate([[0.0], np.cumsum(pieces)]))
+
+    _integral: FloatArray | None = field(default=None, init=False, repr=False)
+
+    def evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``s, sd, sdd`` at times ``t`` from the piece's start (held outside ``[0, duration]``)."""
+        tt = np.asarray(t, dtype=np.float64)
+        w = self.smoothing_s
+        if w <= 0.0:
+            _, pos, sd, a = self._raw(tt)
+            return pos, sd, a
+        i1, p1, v1, _ = self._raw(tt)
+        i0, p0, v0, _ = self._raw(tt - w)
+        pos = np.minimum((i1 - i0) / w, float(self.s[-1]))
+        return np.maximum(pos, 0.0), np.maximum((p1 - p0) / w, 0.0), (v1 - v0) / w
 
 
 @dataclass(frozen=True, eq=False)
@@ -263,7 +320,8 @@ class TimeOptimalTrajectory(Trajectory):
 
     Attributes:
         source_duration_s: the original trajectory's duration, s.
-        motion_s: time spent moving (the sum of the TOPP-RA solutions), s.
+        motion_s: time spent moving, s (the TOPP-RA times plus the smoothing of each piece).
+        topp_s: the sum of the raw TOPP-RA times of the moving pieces, s.
         rest_s: time at rest (the original's rests, kept), s.
         torque_margin: the fraction of the torque limit the plan used as its bound.
         resolves: how many re-solves the check of the result needed.
@@ -275,8 +333,13 @@ class TimeOptimalTrajectory(Trajectory):
         self._pieces = pieces
         self._space = space
         self._t = pieces[-1].start + pieces[-1].duration
+        last = pieces[-1]
+        #: where the trajectory ends (and holds afterwards)
+        self.end_position = (last.position if last.path is None
+                             else np.asarray(last.path.evaluate(last.path.length)[0][0], dtype=np.float64))
         self.source_duration_s = source_duration_s
         self.motion_s = float(sum(p.duration for p in pieces if p.path is not None))
+        self.topp_s = float(sum(p.profile.raw_duration for p in pieces if p.profile is not None))
         self.rest_s = float(sum(p.duration for p in pieces if p.path is None))
         self.torque_margin = torque_margin
         self.resolves = resolves
@@ -302,7 +365,7 @@ class TimeOptimalTrajectory(Trajectory):
 
     def evaluate(self, t: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
         times = as_times(t)
-        pos = np.tile(self._pieces[-1].position, (times.size, 1))
+        pos = np.tile(self.end_position, (times.size, 1))
         vel = np.zeros((times.size, 3))
         acc = np.zeros((times.size, 3))
         before = times < 0.0
@@ -377,9 +440,10 @@ def motion_intervals(trajectory: Trajectory, resolution_s: float = 1e-3) -> list
 
 # ----- TOPP-RA -------------------------------------------------------------------------------
 class _Bounds:
-    """The bounds a piece is solved for (lowered by the check of the result if need be)."""
+    """The bounds a piece is solved for, per grid point (lowered locally by the check of the result)."""
 
-    def __init__(self, robot: Robot, settings: TimeOptimalSettings) -> None:
+    def __init__(self, robot: Robot, settings: TimeOptimalSettings, grid: FloatArray) -> None:
+        self.grid = grid
         lim, fr = robot.limits, robot.friction
         self.friction_max_nm = fr.viscous_nm_s_per_rad * lim.joint_speed_max_rad_s + fr.coulomb_nm
         self.torque_target_nm = settings.torque_margin * lim.torque_limit_nm - self.friction_max_nm
@@ -393,15 +457,25 @@ class _Bounds:
         # TOPP-RA bounds the grid points only: start a little inside the targets, so that the
         # check of the result usually passes at once (measured overshoots between 0.5 mm grid
         # points on the pick-and-place leg: torque 0.4 %, acceleration 0.9 %)
-        self.torque = self.torque_target_nm * (1.0 - GRID_ALLOWANCE["torque"])
-        self.speed = self.speed_target * (1.0 - GRID_ALLOWANCE["speed"])
-        self.tool_speed = self.tool_speed_target * (1.0 - GRID_ALLOWANCE["tool_speed"])
-        self.accel = self.accel_target * (1.0 - GRID_ALLOWANCE["accel"])
+        n = grid.size
+        self.torque = np.full(n, self.torque_target_nm * (1.0 - GRID_ALLOWANCE["torque"]))
+        self.speed = np.full(n, self.speed_target * (1.0 - GRID_ALLOWANCE["speed"]))
+        self.tool_speed = np.full(n, self.tool_speed_target * (1.0 - GRID_ALLOWANCE["tool_speed"]))
+        self.accel = np.full(n, self.accel_target * (1.0 - GRID_ALLOWANCE["accel"]))
 
-    def lower(self, over: dict[str, float]) -> None:
-        """Lower each bound in ``over`` (name -> peak / target) by its excess (and 0.1 % more)."""
-        for name, ratio in over.items():
-            setattr(self, name, getattr(self, name) / ratio * 0.999)
+    def lower(self, over: dict[str, tuple[FloatArray, FloatArray]], reach: float) -> None:
+        """Lower the bounds where the result exceeded them: ``over`` maps a limit to the path
+        positions of the offending check samples and their peak / target ratios; every grid point
+        within ``reach`` (path length) of such a sample gets its bound divided by the ratio (and
+        ``LOWER_EXTRA`` more)."""
+        for name, (where, ratio) in over.items():
+            bound = getattr(self, name)
+            lo = np.searchsorted(self.grid, where - reach, side="left")
+            hi = np.searchsorted(self.grid, where + reach, side="right")
+            factor = np.ones_like(bound)
+            for a, b, r in zip(lo, hi, ratio, strict=True):
+                factor[a:b] = np.minimum(factor[a:b], (1.0 - LOWER_EXTRA) / r)
+            setattr(self, name, bound * factor)
 
 
 def _constraint(jp: JointPath, dynamics: Any, bounds: _Bounds) -> Any:
@@ -421,10 +495,11 @@ def _constraint(jp: JointPath, dynamics: Any, bounds: _Bounds) -> Any:
     b = np.hstack([jp.q_ss, b_tau])
     c = np.hstack([np.zeros_like(grav), grav])
     eye = np.eye(6)
-    f = np.vstack([eye, -eye])
-    g = np.concatenate([np.full(3, bounds.accel), np.full(3, bounds.torque)] * 2)
+    f = np.tile(np.vstack([eye, -eye]), (jp.s.size, 1, 1))
+    half = np.hstack([np.repeat(bounds.accel[:, None], 3, axis=1), np.repeat(bounds.torque[:, None], 3, axis=1)])
+    g = np.hstack([half, half])
     with np.errstate(divide="ignore"):
-        sd_joint = np.min(bounds.speed / np.abs(jp.q_s), axis=1)
+        sd_joint = np.min(bounds.speed[:, None] / np.abs(jp.q_s), axis=1)
         sd_tool = bounds.tool_speed / np.linalg.norm(jp.x_s, axis=1)
     x_max = np.minimum(sd_joint, sd_tool) ** 2
     xbound = np.stack([np.zeros_like(x_max), np.minimum(x_max, 1e12)], axis=1)
@@ -432,12 +507,12 @@ def _constraint(jp: JointPath, dynamics: Any, bounds: _Bounds) -> Any:
     class _Constraint(tc.LinearConstraint):
         def __init__(self) -> None:
             super().__init__()
-            self.identical = True
+            self.identical = False
             self.n_extra_vars = 0
             self.set_discretization_type(tc.DiscretizationType.Interpolation)
 
         def compute_constraint_params(self, path: Any, gridpoints: Any, *args: Any, **kwargs: Any) -> Any:
-            return tc.canlinear_colloc_to_interpolate(a, b, c, f, g, None, xbound, gridpoints, identical=True)
+            return tc.canlinear_colloc_to_interpolate(a, b, c, f, g, None, xbound, gridpoints, identical=False)
 
     return _Constraint()
 
@@ -457,13 +532,14 @@ def _static_check(jp: JointPath, dynamics: Any, bounds: _Bounds, robot: Robot) -
     """Standing still anywhere on the path must be possible within the planning torque."""
     grav = np.asarray(dynamics.gravity_torque(jp.q), dtype=np.float64).reshape(-1, 3)
     peak = np.abs(grav)
-    if np.max(peak) > bounds.torque:
+    bound = bounds.torque_target_nm
+    if np.max(peak) > bound:
         k, j = (int(v) for v in np.unravel_index(int(np.argmax(peak)), peak.shape))
         raise LimitError(
             f"torque limit (limits.torque_limit_nm): holding the path still at p = "
             f"{np.round(jp.x[k], 5).tolist()} m needs {JOINT_NAMES[j]} torque {grav[k, j]:.4g} N m, more than the "
-            f"planning bound {bounds.torque:.4g} N m (torque margin x {robot.limits.torque_limit_nm:g} N m - friction) "
-            f"by {peak[k, j] - bounds.torque:.3g} N m: no time scaling makes this path feasible")
+            f"planning bound {bound:.4g} N m (torque margin x {robot.limits.torque_limit_nm:g} N m - friction) "
+            f"by {peak[k, j] - bound:.3g} N m: no time scaling makes this path feasible")
 
 
 def path_grid(path: SplinePath, settings: TimeOptimalSettings) -> FloatArray:
@@ -479,8 +555,8 @@ def path_grid(path: SplinePath, settings: TimeOptimalSettings) -> FloatArray:
     return np.linspace(0.0, path.length, n)
 
 
-def _solve(path: SplinePath, kinematics: DeltaKinematics, dynamics: Any, bounds: _Bounds, s: FloatArray
-           ) -> PathProfile:
+def _solve(path: SplinePath, kinematics: DeltaKinematics, dynamics: Any, bounds: _Bounds, s: FloatArray,
+           smoothing_s: float) -> PathProfile:
     import toppra.algorithm as ta
 
     jp = joint_path(path, kinematics, s)
@@ -492,18 +568,18 @@ def _solve(path: SplinePath, kinematics: DeltaKinematics, dynamics: Any, bounds:
         raise LimitError(f"no time scaling of the path from {np.round(jp.x[0], 5).tolist()} to "
                          f"{np.round(jp.x[-1], 5).tolist()} satisfies the limits (TOPP-RA: "
                          f"{algo.problem_data.return_code})")
-    return PathProfile.from_grid(s, np.asarray(sd, dtype=np.float64))
+    return PathProfile.from_grid(s, np.asarray(sd, dtype=np.float64), smoothing_s)
 
 
-def _utilization(samples: TrajectorySamples, dynamics: Any, bounds: _Bounds) -> dict[str, float]:
-    """Peak of each limit on ``samples`` relative to its target (1 = on the target)."""
+def _utilization(samples: TrajectorySamples, dynamics: Any, bounds: _Bounds) -> dict[str, FloatArray]:
+    """Each limit on ``samples`` relative to its target, per sample (1 = on the target)."""
     tau = inverse_dynamics_batch(dynamics, samples.joint_position, samples.joint_velocity,
                                  samples.joint_acceleration)
     return {
-        "torque": float(np.max(np.abs(tau))) / bounds.torque_target_nm,
-        "speed": float(np.max(np.abs(samples.joint_velocity))) / bounds.speed_target,
-        "tool_speed": float(np.max(np.linalg.norm(samples.cartesian_velocity, axis=1))) / bounds.tool_speed_target,
-        "accel": float(np.max(np.abs(samples.joint_acceleration))) / bounds.accel_target,
+        "torque": np.max(np.abs(tau), axis=1) / bounds.torque_target_nm,
+        "speed": np.max(np.abs(samples.joint_velocity), axis=1) / bounds.speed_target,
+        "tool_speed": np.linalg.norm(samples.cartesian_velocity, axis=1) / bounds.tool_speed_target,
+        "accel": np.max(np.abs(samples.joint_acceleration), axis=1) / bounds.accel_target,
     }
 
 
@@ -548,23 +624,27 @@ def time_optimal(trajectory: Trajectory, robot: Robot, kinematics: DeltaKinemati
             t_new += start - t_old
         path = SplinePath.from_trajectory(trajectory, start, end, knot)
         s_grid = path_grid(path, cfg)
-        bounds = _Bounds(robot, cfg)
+        bounds = _Bounds(robot, cfg, s_grid)
         for attempt in range(cfg.max_resolves + 1):
-            profile = _solve(path, kinematics, dynamics, bounds, s_grid)
+            profile = _solve(path, kinematics, dynamics, bounds, s_grid, cfg.smoothing_s)
             piece = _Piece(0.0, profile.duration, path.evaluate(0.0)[0][0], path, profile)
             one = TimeOptimalTrajectory([piece], space, source_duration_s=0.0, torque_margin=cfg.torque_margin,
                                         resolves=0, grid_points=0)
             t_chk = np.linspace(0.0, one.duration, max(3, math.ceil(one.duration / cfg.check_dt) + 1))
             use = _utilization(sample_trajectory(one, kinematics, t_chk), dynamics, bounds)
-            over = {k: v for k, v in use.items() if v > 1.0 + 1e-9}
-            if not over:
+            if all(float(np.max(u)) <= 1.0 + 1e-9 for u in use.values()):
                 break
             if attempt == cfg.max_resolves:
                 raise LimitError(f"the time-optimal plan still exceeds its bounds between grid points after "
                                  f"{cfg.max_resolves} re-solves: " + ", ".join(
-                                     f"{k} at {100 * v:.4g} % of its bound" for k, v in over.items()))
+                                     f"{k} at {100 * float(np.max(u)):.4g} % of its bound"
+                                     for k, u in use.items() if float(np.max(u)) > 1.0 + 1e-9))
             resolves += 1
-            bounds.lower(over)
+            s_chk, sd_chk, _ = profile.evaluate(t_chk)
+            # the smoothing mixes what happens within ``smoothing_s``: lower the bounds that far around
+            reach = float(np.max(sd_chk)) * cfg.smoothing_s + 2.0 * float(s_grid[1] - s_grid[0])
+            bounds.lower({k: (s_chk[u > 1.0 + 1e-9], u[u > 1.0 + 1e-9]) for k, u in use.items()
+                          if float(np.max(u)) > 1.0 + 1e-9}, reach)
         grid_points += s_grid.size
         pieces.append(_Piece(t_new, profile.duration, path.evaluate(0.0)[0][0], path, profile))
         t_new += profile.duration
