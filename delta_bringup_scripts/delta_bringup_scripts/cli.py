@@ -41,6 +41,7 @@ COMMANDS: dict[str, str] = {
     "pick-place": "pick_place",
     "home": "home",
     "stop": "stop",
+    "conveyor": "conveyor",
     "record": "record",
     "replay": "replay",
     "analyze": "analyze",

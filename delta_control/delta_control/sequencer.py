@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from delta_control.conveyor import ConveyorPicker, Item
 from delta_control.trajectory.base import Trajectory, TrajectorySamples
 from delta_control.trajectory.cartesian import CircleTrajectory, LinearMove, PickPlaceCycle
 from delta_control.trajectory.feasibility import plan
@@ -284,6 +285,26 @@ class MotionSequencer:
             raise
         lead = "" if approach is None else f"approach {(len(approach.samples) - 1) * self.dt:.3f} s, then "
         return f"{name}: {lead}{(len(seg.samples) - 1) * self.dt:.3f} s from t = {seg.start_k * self.dt:.3f} s"
+
+    def submit_pick(self, picker: ConveyorPicker, item: Item, k_now: int) -> str:
+        """Queue the pick of a conveyor item (:meth:`ConveyorPicker.plan_pick`): it starts when the
+        queue is done (at rest), no earlier than tick ``k_now + 1``; the item's time ``t_s`` is on
+        the control grid's time line (s). Returns a one-line description with the meeting time
+        and the dwell window (absolute, s).
+
+        Raises:
+            SkippedItem: the item cannot be picked in time, or is outside the reachable zone.
+            LimitError / UnreachableError / SingularityError: the pick fails a check.
+        """
+        if len(self.queue) >= self.settings.max_queue:
+            raise LimitError(f"motion queue is full ({self.settings.max_queue} motions waiting); "
+                             f"item {item.index} refused")
+        start_k = self._next_start(k_now)
+        pick = picker.plan_pick(item, start_k * self.dt, start=self.tail_position)
+        self.queue.append(Segment(f"pick item {item.index}", pick.samples, start_k))
+        d0, d1 = pick.dwell_s
+        return (f"pick item {item.index}: from t = {pick.t_start_s:.3f} s, meet at t = {pick.t_meet_s:.4f} s, "
+                f"dwell [{d0:.4f}, {d1:.4f}] s, placed by t = {pick.t_end_s:.3f} s")
 
     # ----- replacing the running motion --------------------------------------------------------
     def state_at(self, k: int) -> CartesianState:

@@ -14,6 +14,7 @@ TARGETS: dict[str, str] = {
     "plant": "delta_sim.bench:main",
     "ros": "delta_bringup_scripts.bench_ros:main",
     "mpc": "delta_control.bench:main",
+    "motion": "delta_control.bench_motion:main",
     "record": "delta_bringup_scripts.bag.bench:main",
     "hw": "delta_sim.hardware.bench:main",
     "sweep": "delta_control.sweep.bench:main",

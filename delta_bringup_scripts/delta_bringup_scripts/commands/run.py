@@ -11,7 +11,10 @@ from delta_bringup_scripts.commands._common import add_robot_argument, robot_fro
 
 HELP = "run a closed-loop scenario (trajectory + controller + simulated plant) and print its metrics"
 
-_SCENARIOS = ("thesis-step20", "thesis-motor-pulse", "thesis-circle", "thesis-step10", "pick-place", "hold")
+_SCENARIOS = ("thesis-step20", "thesis-motor-pulse", "thesis-circle", "thesis-step10", "pick-place", "hold", "conveyor")
+#: flags of the conveyor scenario -> its builder's keyword arguments
+_CONVEYOR = {"speed": "speed_m_s", "items": "items", "seed": "seed", "item_period": "period_s",
+             "item_jitter": "jitter_s", "dwell": "dwell_s"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,8 +30,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("torque", "motor"), default=None,
                         help="override the scenario's plant mode")
     parser.add_argument("--short", action="store_true", help="the shortened run the tests use")
+    parser.add_argument("--fastest", action="store_true",
+                        help="the scenario's path at its time-optimal timing (TOPP-RA; pick-place, thesis-circle)")
+    parser.add_argument("--torque-margin", type=float, default=None, metavar="FRACTION",
+                        help="with --fastest: the fraction of the torque limit the plan may use (default 0.85)")
     parser.add_argument("--gains", type=Path, default=None, metavar="FILE",
                         help="the controller's gains from a gain file (written by delta tune)")
+    conv = parser.add_argument_group("conveyor scenario")
+    conv.add_argument("--speed", type=float, default=None, metavar="M_S", help="belt speed, m/s (default 0.2)")
+    conv.add_argument("--items", type=int, default=None, metavar="N", help="items on the belt (default 8, --short 3)")
+    conv.add_argument("--seed", type=int, default=None, help="seed of the items' lateral positions and jitter (0)")
+    conv.add_argument("--item-period", type=float, default=None, metavar="S", help="an item every S s (1.5)")
+    conv.add_argument("--item-jitter", type=float, default=None, metavar="S",
+                      help="plus a uniform random delay in [0, S) (0.3)")
+    conv.add_argument("--dwell", type=float, default=None, metavar="S", help="pick dwell on the item, s (0.1)")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the metrics as JSON")
     parser.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write the figures (PNG) here")
 
@@ -57,6 +72,12 @@ def run(args: argparse.Namespace) -> int:
     from delta_control.scenarios import run_scenario
 
     robot = robot_from_args(args)
+    scenario_options = {key: getattr(args, flag) for flag, key in _CONVEYOR.items() if getattr(args, flag) is not None}
+    if scenario_options and args.scenario != "conveyor":
+        from delta_description.errors import InputError
+
+        raise InputError(f"--{', --'.join(f.replace('_', '-') for f, k in _CONVEYOR.items() if k in scenario_options)}"
+                         f" only apply to the conveyor scenario, not {args.scenario}")
     options = None
     if args.gains is not None:
         from delta_control.controllers.gain_file import load_gain_file
@@ -66,9 +87,18 @@ def run(args: argparse.Namespace) -> int:
         if gf.controller != args.controller:
             raise ParameterError(f"{args.gains} holds {gf.controller} gains, but --controller is {args.controller}")
         options = dict(gf.gains)
+    fastest: dict[str, Any] = {}
+    if args.fastest:
+        fastest["fastest"] = True
+        if args.torque_margin is not None:
+            fastest["torque_margin"] = args.torque_margin
+    elif args.torque_margin is not None:
+        from delta_description.errors import InputError
+
+        raise InputError("--torque-margin applies to --fastest runs only")
     res = run_scenario(args.scenario, args.controller, robot, payload_kg=args.payload,
                        model_error=args.model_error, rate_hz=args.rate, mode=args.mode, short=args.short,
-                       controller_options=options)
+                       controller_options=options, scenario_options=scenario_options or None, **fastest)
     print_metrics(res.metrics, f"{args.scenario} / {args.controller} / {robot.name} "
                                f"(payload {args.payload} kg, model error {args.model_error:+.0%}, "
                                f"{args.rate:g} Hz, {res.config['mode']} mode)")

@@ -71,8 +71,8 @@ def run(args: argparse.Namespace) -> int:
         else:  # duration 0 = automatic (--now: as fast as the limits allow)
             msg = cartesian_setpoint_msg(0, 0, goal, np.zeros(3), np.zeros(3))
             msg.points[0].time_from_start = duration_msg(round((args.duration or 0.0) * 1e9))
-            if args.fastest:
-                msg.joint_names = ["fastest"]  # the goal option (docs/ros_interfaces.md)
+            # the goal options (docs/ros_interfaces.md): none, or 'fastest' (not the set-point's 'end_effector')
+            msg.joint_names = ["fastest"] if args.fastest else []
             ok, text = client.send(client.pub_preempt if args.now else client.pub_timed, msg, args.timeout)
         print(f"delta target: {text}", flush=True)
         if not ok:

@@ -21,6 +21,8 @@ trajectory_node:
     lead_s: 0.2
     chunk_steps: 10
     lockstep_chunk_steps: 50
+    conveyor_place_position: [-0.15, 0.1, -0.645]
+    conveyor_pick_dwell_s: 0.1
     scenario: ""
     scenario_short: false
     realtime_priority: 0

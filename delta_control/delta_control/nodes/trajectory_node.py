@@ -16,6 +16,13 @@ Inputs:
   ``pick-place`` followed by `` fastest`` (``pick-place fastest``) run at the time-optimal timing
   (TOPP-RA, the torque at ``fastest_torque_margin`` of the limit), approach included.
 
+Conveyor: ``/delta/conveyor/belt`` (``geometry_msgs/Vector3Stamped``, latched) gives the belt's
+velocity; every item on ``/delta/conveyor/items`` (``geometry_msgs/PointStamped``: its position at
+the stamp's time, as a vision system reports it) is planned at once as a pick
+(:meth:`~delta_control.sequencer.MotionSequencer.submit_pick`: intercept at the item's velocity,
+dwell on it, place at ``conveyor_place_position``), queued behind the motions before it, or refused
+(``rejected #n: item i: ...``) when it cannot be picked in time or lies outside the reachable zone.
+
 Every request is planned and checked at once (:class:`delta_control.sequencer.MotionSequencer`):
 a NaN/inf, unreachable or infeasible one is rejected, logged and reported on
 ``/delta/motion_status``; the robot keeps holding or finishing what it does. Accepted motions are
@@ -53,7 +60,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, PointStamped, Vector3Stamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
@@ -76,6 +83,8 @@ from delta_description.ros.run import apply_realtime_priority, run_node
 from delta_kinematics import DeltaKinematics
 
 NODE_NAME = "trajectory_node"
+#: a conveyor item's stamp may differ from the node's time by at most this much, s
+ITEM_STAMP_MAX_AGE_S = 60.0
 _PI = math.pi
 
 PARAMS = [
@@ -109,6 +118,9 @@ PARAMS = [
               "off the plant-controller critical path (1 = one message per tick, one tick ahead)", min=1, max=1000),
     ParamSpec("realtime_priority", int, "run this node under SCHED_FIFO at this priority when the OS allows "
               "(delta hw: the set-point chain must keep up with the robot); 0 = normal scheduling", min=0, max=99),
+    ParamSpec("conveyor_place_position", list, "conveyor: where picked items are put down, m, base frame",
+              min=-5.0, max=5.0, length=3),
+    ParamSpec("conveyor_pick_dwell_s", float, "conveyor: time on the item, moving with it, s", min=0.01, max=10.0),
     ParamSpec("scenario", str, "play this delta_control scenario from t = 0 ('' = serve goals)"),
     ParamSpec("scenario_short", bool, "play the shortened version of the scenario"),
 ]
@@ -134,6 +146,9 @@ class TrajectoryNode(Node):
         self.lockstep_ahead = 2 * self.chunk if self.chunk > 1 else 1
         self.requests = 0
         self.table: Any = None  # scenario mode: a ReferenceTable
+        self.dynamics: Any = None
+        self.picker: Any = None  # a ConveyorPicker once the belt's velocity is known
+        self.items = 0
         if p["scenario"]:
             self._load_scenario(p["scenario"], p["scenario_short"])
             self.sequencer: MotionSequencer | None = None
@@ -143,6 +158,7 @@ class TrajectoryNode(Node):
                 from delta_sim.dynamics import DeltaDynamics
 
                 dynamics = DeltaDynamics(self.robot)
+            self.dynamics = dynamics
             settings = MotionSettings(
                 home_position=tuple(self.kin.forward(np.asarray(p["home_position_rad"]))),
                 circle_center=tuple(p["circle_center"]), pick_position=tuple(p["pick_position"]),
@@ -165,6 +181,8 @@ class TrajectoryNode(Node):
         self.create_subscription(MultiDOFJointTrajectory, ifc.TARGET_PREEMPT, self._on_target_preempt, ifc.GOAL_QOS)
         self.create_subscription(String, ifc.MOTION, self._on_motion, ifc.GOAL_QOS)
         self.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self._on_diagnostics, 10)
+        self.create_subscription(Vector3Stamped, ifc.CONVEYOR_BELT, self._on_belt, ifc.LATCHED_QOS)
+        self.create_subscription(PointStamped, ifc.CONVEYOR_ITEMS, self._on_item, ifc.GOAL_QOS)
         if self.lockstep:
             self.create_subscription(Clock, ifc.CLOCK, self._on_clock, ifc.CONTROL_QOS)
         else:  # one message per chunk: the timer fires once per chunk (a late one catches up)
@@ -283,6 +301,57 @@ class TrajectoryNode(Node):
             return
         self._submit(f"motion {name}{' ' + FASTEST if fastest else ''}",
                      lambda s, k: s.submit_motion(name, k, fastest=fastest))
+
+    # ----- conveyor ------------------------------------------------------------------------------
+    def _on_belt(self, msg: Vector3Stamped) -> None:
+        from delta_control.conveyor import ConveyorPicker, PickSettings
+
+        self.requests += 1
+        n = self.requests
+        v = np.array([msg.vector.x, msg.vector.y, msg.vector.z])
+        p = self.params
+        try:
+            self.picker = ConveyorPicker(self.robot, self.kin, self.dt, v,
+                                         PickSettings(tuple(p["conveyor_place_position"]),
+                                                      dwell_s=p["conveyor_pick_dwell_s"]), self.dynamics)
+        except DeltaError as exc:
+            self.picker = None
+            self._reject(n, f"belt velocity {v.tolist()} m/s", str(exc))
+            return
+        self._status(f"accepted #{n}: belt velocity {np.round(v, 4).tolist()} m/s")
+
+    def _on_item(self, msg: PointStamped) -> None:
+        from delta_control.conveyor import Item
+
+        index = self.items
+        self.items += 1
+        p = np.array([msg.point.x, msg.point.y, msg.point.z])
+        what = f"item {index}"
+        stamp = time_ns(msg.header.stamp)
+        if self.picker is None:
+            self.requests += 1
+            self._reject(self.requests, what, f"no belt velocity (on {ifc.CONVEYOR_BELT}) accepted yet")
+            return
+        if not self.lockstep and self.t0_wall_ns is None:
+            self.requests += 1
+            self._reject(self.requests, what, "the node is not streaming set-points yet")
+            return
+        t_s = (stamp - (0 if self.lockstep else (self.t0_wall_ns or 0))) * 1e-9
+        t_now = max(self.last_published_k, 0) * self.dt
+        if abs(t_s - t_now) > ITEM_STAMP_MAX_AGE_S:
+            self.requests += 1
+            self._reject(self.requests, what, f"its stamp, t = {t_s:.3f} s on this node's time line, is "
+                         f"{t_s - t_now:+.3f} s from now (t = {t_now:.3f} s); the limit is +/- "
+                         f"{ITEM_STAMP_MAX_AGE_S:g} s (a stamp from another clock?)")
+            return
+        try:
+            item = Item(index, p, t_s)
+        except DeltaError as exc:
+            self.requests += 1
+            self._reject(self.requests, what, str(exc))
+            return
+        picker = self.picker
+        self._submit(what, lambda s, k: s.submit_pick(picker, item, k))
 
     def _report_idle(self) -> None:
         if self.sequencer is None or self.was_idle:

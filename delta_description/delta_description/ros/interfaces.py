@@ -14,6 +14,11 @@ TARGET_TIMED = "/delta/target_timed"
 #: Preempting Cartesian goal: replaces the running motion at once (jerk-limited, from the current
 #: set-point state); same layout as TARGET_TIMED (time_from_start 0 = as fast as the limits allow).
 TARGET_PREEMPT = "/delta/target_preempt"
+#: Conveyor items to pick, geometry_msgs/PointStamped: an item's position (m, base frame) at the
+#: stamp's time (what a vision system reports), numbered in the order they arrive.
+CONVEYOR_ITEMS = "/delta/conveyor/items"
+#: The belt's velocity, geometry_msgs/Vector3Stamped (m/s, base frame, horizontal), latched.
+CONVEYOR_BELT = "/delta/conveyor/belt"
 #: Named motion request ("circle", "pick-place", "home", "stop"), std_msgs/String.
 MOTION = "/delta/motion"
 #: Desired end-effector path sample (+ preview), trajectory_msgs/MultiDOFJointTrajectory.
@@ -48,6 +53,9 @@ CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 #: Realtime control streams: only the newest sample matters; a backlog would only add latency.
 LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+#: The newest sample only, delivered reliably (a follower of /clock that only needs "now").
+LATEST_RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 #: Status: reliable, the last 10 kept for late joiners (with depth 1 a quick second status could
 #: replace the first in the writer before it is delivered).
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
