@@ -5,12 +5,14 @@ Every process runs in the session's own ROS domain (``ros_env``)."""
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,6 +25,9 @@ from delta_bringup_scripts.bag.reindex import reindex
 pytestmark = pytest.mark.system
 
 PY = sys.executable
+JS = Path(__file__).resolve().parents[1] / "js"
+NODE = shutil.which("node")
+NO_JS_READERS = NODE is None or not (JS / "node_modules" / "@mcap" / "core").is_dir()
 # Publishes N JointStates (3 joints, values a function of the index) once the recorder listens.
 PUBLISHER = r"""
 import sys, time, rclpy
@@ -320,3 +325,64 @@ def test_replay_republishes_with_recorded_timing(scenario_bag: Path, tmp_path: P
     got_span = (got[-1][1] - got[0][1]) * 1e-9
     assert rec_span > 0.5
     assert got_span == pytest.approx(rec_span / 2, rel=0.2, abs=0.15)  # recorded timing, at rate 2
+
+
+def _foxglove_read(mcap: Path, *topics: str) -> dict[str, Any]:
+    """The bag read by Foxglove's own readers (tests/js/read_bag.mjs: @mcap/core McapIndexedReader,
+    @foxglove/rosmsg, @foxglove/rosmsg2-serialization), every message decoded; ``topics`` dumped."""
+    out = subprocess.run([str(NODE), str(JS / "read_bag.mjs"), str(mcap), *topics], capture_output=True,
+                         text=True, timeout=120, check=False)
+    res: dict[str, Any] = json.loads(out.stdout)
+    assert out.returncode == 0 and not res["errors"], (res["errors"], out.stderr)
+    assert all(t["decoded"] == t["count"] for t in res["topics"].values())
+    assert res["statistics"]["messages"] == sum(t["count"] for t in res["topics"].values())
+    return res
+
+
+@pytest.mark.skipif(NO_JS_READERS, reason="node or tests/js/node_modules missing (make test runs npm ci in tests/js)")
+def test_recorded_bag_carries_the_scene_and_opens_with_foxglove_readers(scenario_bag: Path, tmp_path: Path) -> None:
+    """delta sim --record draws the robot into the bag when it stops (bag/scene.py): Foxglove's readers
+    open it and decode every message, and each frame's tool is where forward kinematics puts it for
+    the joint state the frame was drawn from. Cut at a random byte and reindexed, the bag opens with
+    them too, with exactly the messages the delta reader recovers."""
+    from delta_bringup_scripts.bag.scene import ROBOT_MARKERS, ROBOT_TRAILS
+    from delta_bringup_scripts.view import scene as sc
+    from delta_description import load_robot
+    from delta_kinematics import DeltaKinematics
+
+    [mcap] = scenario_bag.glob("*.mcap")
+    ours = read_bag(scenario_bag)
+    res = _foxglove_read(mcap, ROBOT_MARKERS, "/delta/joint_states")
+    assert res["profile"] == "ros2" and "rosbag2" in res["metadata"]
+    assert {t: v["count"] for t, v in res["topics"].items()} == {t: v.count for t, v in ours.info.topics.items()}
+    assert res["topics"][ROBOT_MARKERS]["type"] == "visualization_msgs/msg/MarkerArray"
+    assert res["topics"][ROBOT_TRAILS]["count"] > 0
+    frames = res["messages"][ROBOT_MARKERS]
+    states = {(m["msg"]["header"]["stamp"]["sec"], m["msg"]["header"]["stamp"]["nanosec"]): m["msg"]["position"]
+              for m in res["messages"]["/delta/joint_states"]}
+    log = [int(f["log_time"]) for f in frames]
+    # at most 30 frames per second of recording (the first joint state after each point of that grid;
+    # a gap in the joint states, a loaded moment of the lockstep run, restarts the grid after it:
+    # test_bag_scene checks the exact count on an even recording)
+    assert 10 < len(frames) <= (log[-1] - log[0]) * 30e-9 + 1
+    robot = load_robot("thesis_delta")
+    kin = DeltaKinematics.from_robot(robot)
+    for f in frames:
+        markers = f["msg"]["markers"]
+        head = markers[0]["header"]
+        assert head["frame_id"] == sc.BASE_FRAME and len(markers) == 22  # base, 3 x (arm, elbow, 4 rods), platform,
+        tool = next(m["pose"]["position"] for m in markers if m["type"] == 2 and m["scale"]["x"] == sc.TOOL_BALL)
+        theta = states[(head["stamp"]["sec"], head["stamp"]["nanosec"])]  # tool, goal (deleted)
+        want = kin.forward(np.array(theta)) + np.asarray(robot.geometry.tool_offset)
+        # the same forward kinematics of the same doubles, read back from CDR: equal to rounding
+        np.testing.assert_allclose([tool["x"], tool["y"], tool["z"]], want, rtol=0, atol=1e-12)
+
+    data = mcap.read_bytes()
+    cut = int(np.random.default_rng(14).integers(len(data) // 4, len(data)))
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    (killed / "killed_0.mcap").write_bytes(data[:cut])
+    rec = reindex(killed)
+    again = _foxglove_read(killed / "killed_0.mcap")
+    assert {t: v["count"] for t, v in again["topics"].items() if v["count"]} == rec.topics
+    assert again["statistics"]["messages"] == rec.messages == read_bag(killed).info.message_count

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import os
 import struct
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -34,7 +34,8 @@ from typing import Any, BinaryIO
 import yaml
 
 from delta_bringup_scripts.bag.reader import mcap_file
-from delta_bringup_scripts.bag.writer import bag_metadata, dump_yaml, write_metadata_yaml
+from delta_bringup_scripts.bag.schema import message_type
+from delta_bringup_scripts.bag.writer import bag_metadata, dump_yaml, qos_yaml, write_metadata_yaml
 from delta_description.errors import InputError
 
 #: The 8 bytes an MCAP file starts and ends with.
@@ -157,15 +158,48 @@ class _Topic:
 class _Copy:
     """Records of a source MCAP stream into an ``mcap.writer.Writer`` (ids renumbered by the writer)."""
 
-    def __init__(self, writer: Any | None) -> None:
+    def __init__(self, writer: Any | None, extras: Sequence[ExtraTopic] = ()) -> None:
         self.writer = writer
         self.schemas: dict[int, tuple[int, str]] = {}
         self.channels: dict[int, _Topic] = {}
         self.topics: dict[str, _Topic] = {}
         self.metadata: dict[str, dict[str, str]] = {}
-        self.messages = self.skipped = self.chunks = 0
+        self.messages = self.skipped = self.chunks = self.added = 0
         self.start: int | None = None
         self.end: int | None = None
+        # extra topics: keyed below 0 among the source's channel ids; (next index, topic, messages)
+        self._extras: list[tuple[_Topic, Sequence[tuple[int, bytes, int]]]] = []
+        self._next: list[int] = []
+        for k, x in enumerate(extras):
+            mt = message_type(x.type_name)
+            sid = 0 if writer is None else writer.register_schema(mt.name, "ros2msg", mt.definition.encode("utf-8"))
+            qos = [dict(q) for q in x.qos]
+            cid = -1 - k if writer is None else writer.register_channel(
+                x.topic, "cdr", sid, {"offered_qos_profiles": qos_yaml(qos), "topic_type_hash": mt.type_hash})
+            t = _Topic(x.topic, mt.name, mt.type_hash, qos, cid)
+            self.channels[-1 - k] = t
+            self.topics.setdefault(x.topic, t)
+            self._extras.append((t, x.messages))
+            self._next.append(0)
+
+    def _count(self, t: _Topic, log_time: int) -> None:
+        t.count += 1
+        self.messages += 1
+        self.start = log_time if self.start is None else min(self.start, log_time)
+        self.end = log_time if self.end is None else max(self.end, log_time)
+
+    def flush_extras(self, until: int | None) -> None:
+        """Write the extra messages logged at or before ``until`` (``None``: all that are left)."""
+        for k, (t, msgs) in enumerate(self._extras):
+            i = self._next[k]
+            while i < len(msgs) and (until is None or msgs[i][0] <= until):
+                log_time, data, pub = msgs[i]
+                if self.writer is not None:
+                    self.writer.add_message(t.channel_id, log_time, data, pub, t.count + 1)
+                self._count(t, log_time)
+                self.added += 1
+                i += 1
+            self._next[k] = i
 
     def record(self, rec: Any) -> None:
         from mcap.records import Attachment, Channel, Message, Metadata, Schema
@@ -176,12 +210,11 @@ class _Copy:
             if t is None:
                 self.skipped += 1
                 return
+            if self._extras:
+                self.flush_extras(rec.log_time)
             if w is not None:
                 w.add_message(t.channel_id, rec.log_time, rec.data, rec.publish_time, rec.sequence)
-            t.count += 1
-            self.messages += 1
-            self.start = rec.log_time if self.start is None else min(self.start, rec.log_time)
-            self.end = rec.log_time if self.end is None else max(self.end, rec.log_time)
+            self._count(t, rec.log_time)
         elif isinstance(rec, Channel):
             if rec.id in self.channels:
                 return
@@ -307,36 +340,45 @@ def _target(source: Path, mcap_path: Path, out: Path | None) -> tuple[Path, Path
     return out, out / f"{out.name}_0.mcap"
 
 
-def reindex(path: Path | str, out: Path | str | None = None) -> ReindexResult:
-    """Rewrite the summary, indexes and ``metadata.yaml`` of the bag at ``path`` from its complete chunks.
+@dataclass(frozen=True)
+class ExtraTopic:
+    """A topic to add while rewriting: ``messages`` are ``(log_time_ns, cdr, publish_time_ns)`` in
+    log-time order, merged among the source's messages by log time."""
 
-    Args:
-        path: a bag folder (its one ``.mcap`` file) or an ``.mcap`` file.
-        out: a new bag folder to write (must not exist or be empty); default: in place.
+    topic: str
+    type_name: str
+    messages: Sequence[tuple[int, bytes, int]]
+    qos: Sequence[Mapping[str, Any]] = ()
+
+
+def _source(path: Path | str, out: Path | str | None) -> tuple[Path, Path, Path, Path, Scan, _Layout]:
+    """Source path, its MCAP file, the folder and file to write, the scan and layout of the source.
 
     Raises:
-        InputError: no bag there, not an MCAP file, or the MCAP header itself is cut off.
+        InputError: no bag, not MCAP, header cut off, or an output folder that cannot be used.
     """
-    from mcap.writer import Writer
-
     source = Path(path)
     src = mcap_file(source)
-    out_dir = None if out is None else Path(out)
-    folder, dest = _target(source, src, out_dir)
+    folder, dest = _target(source, src, None if out is None else Path(out))
     sc = scan(src)
     layout = _layout(src, sc.good_end)
     if layout.header is None:
         raise InputError(f"{src} ends before its MCAP header is complete ({sc.size} bytes): nothing to recover")
-    profile, library = layout.header
+    return source, src, folder, dest, sc, layout
 
-    if sc.closed and out_dir is None:  # nothing to repair in the file: metadata.yaml from what it holds
-        copy = _Copy(None)
-        _copy_records(src, sc.good_end, copy)
-        folder.mkdir(parents=True, exist_ok=True)
-        write_metadata_yaml(folder, copy.bag_metadata(dest.name))
-        return ReindexResult(source, folder, dest, True, False, copy.messages, copy.counts(), copy.chunks,
-                             sc.size, 0, None, copy.skipped)
 
+def rewrite(path: Path | str, out: Path | str | None = None,
+            extras: Sequence[ExtraTopic] = ()) -> ReindexResult:
+    """Rewrite the bag at ``path`` from its complete records, with ``extras`` added (always writes a
+    new file: in place, or the bag folder ``out``); see the module docstring.
+
+    Raises:
+        InputError: as :func:`reindex`.
+    """
+    from mcap.writer import Writer
+
+    source, src, folder, dest, sc, layout = _source(path, out)
+    profile, library = layout.header or ("", "")
     folder.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(dest.name + ".reindex-tmp")
     try:
@@ -344,10 +386,13 @@ def reindex(path: Path | str, out: Path | str | None = None) -> ReindexResult:
             # chunks as large as the source's largest (so about as many), 1 MiB if it had none
             writer = Writer(f, chunk_size=max(layout.largest_chunk, 1024) if layout.largest_chunk else 1 << 20,
                             compression=_compression(layout.compression))
-            writer.start(profile=profile, library=(library + LIBRARY_SUFFIX) if library else LIBRARY_SUFFIX[2:])
-            copy = _Copy(writer)
+            if LIBRARY_SUFFIX[2:] not in library:
+                library = (library + LIBRARY_SUFFIX) if library else LIBRARY_SUFFIX[2:]
+            writer.start(profile=profile, library=library)
+            copy = _Copy(writer, extras)
             good, damaged = _copy_records(src, sc.good_end, copy)
-            dropped = sc.size - good
+            copy.flush_extras(None)
+            dropped = 0 if sc.closed and damaged is None else sc.size - good
             if sc.closed and damaged is None:
                 reason = None
             elif damaged is not None:
@@ -359,7 +404,7 @@ def reindex(path: Path | str, out: Path | str | None = None) -> ReindexResult:
             info = copy.bag_metadata(dest.name)
             if reason is not None:
                 writer.add_metadata("delta_reindex", {
-                    "messages_recovered": str(copy.messages), "bytes_dropped": str(dropped),
+                    "messages_recovered": str(copy.messages - copy.added), "bytes_dropped": str(dropped),
                     "source_size": str(sc.size), "reason": reason})
             writer.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(info).strip()})
             writer.finish()
@@ -370,5 +415,26 @@ def reindex(path: Path | str, out: Path | str | None = None) -> ReindexResult:
         tmp.unlink(missing_ok=True)
     write_metadata_yaml(folder, info)
     notes = [f"{copy.skipped} messages of channels never declared were left out"] if copy.skipped else []
-    return ReindexResult(source, folder, dest, sc.closed and reason is None, True, copy.messages, copy.counts(),
-                         copy.chunks, good, dropped, reason, copy.skipped, notes)
+    return ReindexResult(source, folder, dest, sc.closed and reason is None, True, copy.messages - copy.added,
+                         copy.counts(), copy.chunks, good, dropped, reason, copy.skipped, notes)
+
+
+def reindex(path: Path | str, out: Path | str | None = None) -> ReindexResult:
+    """Rewrite the summary, indexes and ``metadata.yaml`` of the bag at ``path`` from its complete chunks.
+
+    Args:
+        path: a bag folder (its one ``.mcap`` file) or an ``.mcap`` file.
+        out: a new bag folder to write (must not exist or be empty); default: in place.
+
+    Raises:
+        InputError: no bag there, not an MCAP file, or the MCAP header itself is cut off.
+    """
+    source, src, folder, dest, sc, _ = _source(path, out)
+    if sc.closed and out is None:  # nothing to repair in the file: metadata.yaml from what it holds
+        copy = _Copy(None)
+        _copy_records(src, sc.good_end, copy)
+        folder.mkdir(parents=True, exist_ok=True)
+        write_metadata_yaml(folder, copy.bag_metadata(dest.name))
+        return ReindexResult(source, folder, dest, True, False, copy.messages, copy.counts(), copy.chunks,
+                             sc.size, 0, None, copy.skipped)
+    return rewrite(path, out)

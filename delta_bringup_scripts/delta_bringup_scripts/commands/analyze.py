@@ -17,12 +17,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="evaluate as this delta run scenario (default: the one stored in the bag, if any)")
     parser.add_argument("--short", action="store_true", default=None, help="the scenario's shortened version")
     parser.add_argument("--robot", default=None, help="robot of the run (default: the one stored in the bag)")
+    parser.add_argument("--scene", action="store_true",
+                        help="first draw the robot in 3-D into the bag, in place (as delta bag scene)")
+    from delta_bringup_scripts.commands.bag import add_scene_arguments
+
+    add_scene_arguments(parser, bag=False)
 
 
 def run(args: argparse.Namespace) -> int:
     from delta_bringup_scripts.bag.analyze import analyze, write_plots
     from delta_bringup_scripts.commands.run import print_metrics
 
+    if args.scene:
+        from delta_bringup_scripts.bag.scene import add_scene
+        from delta_bringup_scripts.commands.bag import scene_settings
+
+        drawn = add_scene(args.bag, robot=args.robot, settings=scene_settings(args))
+        print("\n".join(f"delta analyze: {line}" for line in drawn.summary().splitlines()))
     res = analyze(args.bag, scenario=args.scenario, short=args.short, robot=args.robot)
     b = res.bag
     if not b["complete"]:

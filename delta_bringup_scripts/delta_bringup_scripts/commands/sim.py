@@ -198,6 +198,7 @@ def run_suite(cfg: SuiteConfig, label: str, record: Path | None, connect_timeout
     params_file = write_params_file(params)
     handle_signals()
     sup = Supervisor(env)
+    bag_dir: Path | None = None
     try:
         if record is not None:
             # The plant starts paused (it only re-sends its initial state, and the trajectory node
@@ -206,7 +207,7 @@ def run_suite(cfg: SuiteConfig, label: str, record: Path | None, connect_timeout
             from delta_bringup_scripts.bag.recorder_node import start_recorder, wait_recorder_matched
             from delta_description.ros import interfaces as ifc
 
-            bag_dir = start_recorder(sup, record, params_file)
+            bag_dir = recording = start_recorder(sup, record, params_file)
         if view is not None:
             sup.start("view", view)
         start_processes(sup, params_file, cfg.nodes)
@@ -218,7 +219,7 @@ def run_suite(cfg: SuiteConfig, label: str, record: Path | None, connect_timeout
                 bring_up(watcher, PLANT.name, connect_timeout, lambda line: print(f"{label}: {line}", flush=True))
             if record is not None:
                 recorded = sorted({*links, ifc.EE_POSITION, ifc.JOINT_STATES, ifc.command_topic(actuation)})
-                wait_recorder_matched(sup, bag_dir, recorded, connect_timeout)
+                wait_recorder_matched(sup, recording, recorded, connect_timeout)
             if cfg.start_paused:
                 start_plant(watcher, connect_timeout)
             where = " in the plant loop" if cfg.controller_in_loop else ""
@@ -257,6 +258,10 @@ def run_suite(cfg: SuiteConfig, label: str, record: Path | None, connect_timeout
     finally:
         codes = sup.stop()
         print(f"{label}: stopped " + ", ".join(f"{n} ({c})" for n, c in codes.items()), flush=True)
+        if bag_dir is not None:  # the recorder stays lean: the scene is drawn from the bag afterwards
+            from delta_bringup_scripts.bag.scene import scene_after_recording
+
+            scene_after_recording(bag_dir, label)
     return 0
 
 
