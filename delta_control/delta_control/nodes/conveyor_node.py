@@ -50,8 +50,9 @@ class ConveyorNode(Node):
         self.started = False
         self.announced: list[tuple[Item, int, FloatArray]] = []  # item, stamp (ns), position then
         self.clock_ns = -1
-        #: largest |joint command| (N m) seen after the start, per joint
+        #: largest |joint command| (N m) stamped after the start, per joint
         self.peak_effort = np.zeros(3)
+        self.start_ns: int | None = None
         self.pub_belt = self.create_publisher(Vector3Stamped, ifc.CONVEYOR_BELT, ifc.LATCHED_QOS)
         self.pub_items = self.create_publisher(PointStamped, ifc.CONVEYOR_ITEMS, ifc.GOAL_QOS)
         self.create_subscription(JointState, ifc.JOINT_COMMAND, self._on_command, ifc.CONTROL_QOS)
@@ -71,8 +72,11 @@ class ConveyorNode(Node):
     def start(self) -> None:
         """Count the items' times from the next clock (lockstep) or now (realtime), plus ``lead_s``."""
         self.started = True
-        if not self.lockstep:
-            self.begin_ns = self.get_clock().now().nanoseconds + self.lead_ns
+        if self.lockstep:
+            self.start_ns = max(self.clock_ns, 0)
+        else:
+            self.start_ns = self.get_clock().now().nanoseconds
+            self.begin_ns = self.start_ns + self.lead_ns
 
     @property
     def done(self) -> bool:
@@ -80,7 +84,8 @@ class ConveyorNode(Node):
         return len(self.announced) == len(self.items)
 
     def _on_command(self, msg: JointState) -> None:
-        if self.started and len(msg.effort) == 3:
+        # stamped after the start only: the queue still holds commands from before it
+        if self.start_ns is not None and len(msg.effort) == 3 and time_ns(msg.header.stamp) >= self.start_ns:
             self.peak_effort = np.maximum(self.peak_effort, np.abs(np.asarray(msg.effort, dtype=np.float64)))
 
     def _announce(self, now_ns: int, stamp_at_item_time: bool) -> None:
