@@ -71,3 +71,63 @@ def test_a_required_empty_field_and_garbage_are_refused() -> None:
         decode_joint_state(good[:40], need="p")
     with pytest.raises(InputError):
         encode_joint_state(-1, np.zeros(3))
+
+
+# ----- set-point chunks ------------------------------------------------------------------------------
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory  # noqa: E402
+
+from delta_description.ros.cdr import (  # noqa: E402
+    decode_cartesian_setpoint,
+    decode_joint_setpoint,
+    encode_cartesian_setpoint,
+    encode_joint_setpoint,
+)
+from delta_description.ros.convert import (  # noqa: E402
+    cartesian_setpoint_arrays,
+    cartesian_setpoint_msg,
+    joint_setpoint_arrays,
+    joint_setpoint_msg,
+)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 50, 101])  # odd and even: a point's doubles align differently
+def test_chunks_encode_to_the_messages_and_decode_like_the_arrays_functions(n: int, rng: np.random.Generator) -> None:
+    q, qd, qdd = rng.normal(size=(3, n, 3))
+    offsets = np.sort(rng.integers(0, 5 * 10**9, n))
+    t_ns, dt_ns = int(rng.integers(0, 10**15)), 1_000_000
+    joint, cart = joint_setpoint_msg(t_ns, offsets, q, qd, qdd), cartesian_setpoint_msg(t_ns, dt_ns, q, qd, qdd)
+    assert deserialize_message(encode_joint_setpoint(t_ns, offsets, q, qd, qdd), JointTrajectory) == joint
+    assert deserialize_message(encode_cartesian_setpoint(t_ns, dt_ns, q, qd, qdd), MultiDOFJointTrajectory) == cart
+    assert _same(decode_joint_setpoint(serialize_message(joint)), joint_setpoint_arrays(joint))
+    assert _same(decode_cartesian_setpoint(serialize_message(cart)), cartesian_setpoint_arrays(cart))
+
+
+def test_chunks_in_other_layouts_or_with_bad_values_get_the_general_checks(rng: np.random.Generator) -> None:
+    q = rng.normal(size=(2, 3))
+    msg = joint_setpoint_msg(5, [0, 10], q, q, q)
+    msg.joint_names = ["shoulder_2", "shoulder_1", "shoulder_3"]  # another order: the general path maps it
+    got = decode_joint_setpoint(serialize_message(msg))
+    np.testing.assert_array_equal(got[2], q[:, [1, 0, 2]])
+    bad = q.copy()
+    bad[1, 2] = math.inf
+    with pytest.raises(InputError, match="not finite"):
+        decode_joint_setpoint(encode_joint_setpoint(5, [0, 10], bad, q, q))
+    with pytest.raises(InputError, match="acceleration of point 1 is not finite"):
+        decode_cartesian_setpoint(encode_cartesian_setpoint(5, 10, q, q, bad))
+    with pytest.raises(InputError, match=r"must all be \(N, 3\)"):
+        encode_joint_setpoint(5, [0], np.zeros((1, 3)), np.zeros((2, 3)), np.zeros((1, 3)))
+    with pytest.raises(InputError, match="not a trajectory_msgs/JointTrajectory"):
+        decode_joint_setpoint(encode_joint_setpoint(5, [0, 10], q, q, q)[:60])
+
+
+@pytest.mark.parametrize("frame_id", ["base_link", "", "a_frame"])
+def test_point_stamped_bytes_deserialize_to_point_stamped_msg(frame_id: str, rng: np.random.Generator) -> None:
+    from geometry_msgs.msg import PointStamped
+
+    from delta_description.ros.cdr import encode_point_stamped
+    from delta_description.ros.convert import point_stamped_msg
+
+    for _ in range(20):
+        t_ns, p = int(rng.integers(0, 10**15)), rng.normal(size=3)
+        assert deserialize_message(encode_point_stamped(t_ns, p, frame_id), PointStamped) == \
+            point_stamped_msg(t_ns, p, frame_id)

@@ -35,8 +35,8 @@ from delta_control.loop import build_controller, preview_steps_needed
 from delta_control.reference import ReferenceSample, SetpointBuffer
 from delta_description.errors import DeltaError, InputError
 from delta_description.ros import interfaces as ifc
-from delta_description.ros.cdr import decode_joint_state, encode_joint_state
-from delta_description.ros.convert import diagnostic_array, joint_setpoint_arrays
+from delta_description.ros.cdr import decode_joint_setpoint, decode_joint_state, encode_joint_state
+from delta_description.ros.convert import diagnostic_array
 from delta_description.ros.params import ParamSpec, declare_parameters, load_defaults
 from delta_description.ros.run import run_node
 from delta_sim.backend import JointSample
@@ -94,7 +94,7 @@ class ControllerNode(Node):
         self.pub = self.create_publisher(
             JointState, ifc.command_topic(p["actuation"]), ifc.CONTROL_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, 10)
-        self.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, self._on_setpoint, ifc.CONTROL_QOS)
+        self.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, self._on_setpoint, ifc.CONTROL_QOS, raw=True)
         # lockstep: every state must be answered; realtime: answer the newest, drop a backlog.
         # raw: states in and commands out as CDR bytes, the per-tick fast path (delta_description.ros.cdr)
         self.create_subscription(JointState, ifc.JOINT_STATES, self._on_state,
@@ -108,9 +108,9 @@ class ControllerNode(Node):
         self.rejected += 1
         self.get_logger().warn(f"dropped {what} #{self.rejected}: {exc}", throttle_duration_sec=1.0)
 
-    def _on_setpoint(self, msg: JointTrajectory) -> None:
+    def _on_setpoint(self, data: bytes) -> None:
         try:
-            t_ns, offsets, q, qd, qdd = joint_setpoint_arrays(msg)
+            t_ns, offsets, q, qd, qdd = decode_joint_setpoint(data)
         except InputError as exc:
             self._drop("set-point", exc)
             return

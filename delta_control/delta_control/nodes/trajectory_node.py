@@ -72,9 +72,9 @@ from delta_control.trajectory.time_optimal import FASTEST
 from delta_description import load_robot
 from delta_description.errors import DeltaError, InputError
 from delta_description.ros import interfaces as ifc
+from delta_description.ros.cdr import encode_cartesian_setpoint
 from delta_description.ros.convert import (
     cartesian_setpoint_arrays,
-    cartesian_setpoint_msg,
     point_array,
     time_ns,
 )
@@ -401,7 +401,7 @@ class TrajectoryNode(Node):
 
     def _publish(self, k: int, stamp_ns: int, count: int = 1) -> None:
         p, v, a = self._setpoints(k, count)
-        self.pub.publish(cartesian_setpoint_msg(stamp_ns, self.dt_ns, p, v, a))
+        self.pub.publish(encode_cartesian_setpoint(stamp_ns, self.dt_ns, p, v, a))  # CDR bytes: ms cheaper
         self.last_published_k = max(self.last_published_k, k + count - 1)
 
     def _on_clock(self, msg: Clock) -> None:

@@ -153,4 +153,195 @@ def _decode_slow(data: bytes, need: str) -> tuple[int, FloatArray, FloatArray, F
     return joint_state_arrays(msg, need=need)
 
 
-__all__ = ["decode_joint_state", "encode_joint_state"]
+
+
+# ----- set-point chunks: JointTrajectory and MultiDOFJointTrajectory -------------------------------
+# A chunk carries 50-100 points; as message objects one costs 3-9 ms to build and as much to read
+# back (every point, vector and duration a Python object), on the 2-core machine's second core
+# next to the plant and the controller. As bytes it is one struct pack / unpack.
+
+
+def _points_format(n: int, start: int, point: tuple[tuple[str, int], ...]) -> str:
+    """A struct format for ``n`` points from data offset ``start``; ``point`` lists the fields of
+    one point: ("I", 0) a uint32 sequence length or int32/uint32 pair, ("d", k) k doubles
+    (8-aligned when k > 0)."""
+    fmt, off = ["<"], start
+    for _ in range(n):
+        for kind, k in point:
+            if kind == "d":
+                if not k:
+                    continue
+                pad = -off % 8
+                fmt.append("x" * pad + f"{k}d")
+                off += pad + 8 * k
+            else:  # "I": k uint32 / int32 words (4-aligned by construction)
+                pad = -off % 4
+                fmt.append("x" * pad + "i" * k)
+                off += pad + 4 * k
+    return "".join(fmt)
+
+
+class _ChunkCodec:
+    """One chunk type's layout: a constant block (frame id, names) after the stamp, then the points."""
+
+    def __init__(self, block: bytes, point: tuple[tuple[str, int], ...]) -> None:
+        self.block = block
+        self.start = 8 + len(block)  # data offset of the points' count
+        self.point = point
+        self._structs: dict[int, struct.Struct] = {}
+
+    def struct(self, n: int) -> struct.Struct:
+        s = self._structs.get(n)
+        if s is None:
+            s = self._structs[n] = struct.Struct(_points_format(n, self.start + 4, self.point))
+        return s
+
+    def encode(self, t_ns: int, rows: list[float | int], n: int) -> bytes:
+        if not 0 <= t_ns < _MAX_NS:
+            raise InputError(f"time must be in [0, {_MAX_NS}) ns (builtin_interfaces/Time), got {t_ns}")
+        return b"".join((_ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), self.block, struct.pack("<I", n),
+                         self.struct(n).pack(*rows)))
+
+    def values(self, data: bytes, width: int) -> tuple[int, np.ndarray] | None:
+        """``(t_ns, (n, width) array of every value)`` for bytes in this layout, else None."""
+        if data[:4] != _ENCAPSULATION or data[12:12 + len(self.block)] != self.block:
+            return None
+        off = 4 + self.start
+        if len(data) < off + 4:
+            return None
+        (n,) = struct.unpack_from("<I", data, off)
+        if n == 0 or n > 100_000:
+            return None
+        s = self.struct(n)
+        if len(data) < off + 4 + s.size:
+            return None
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        if sec < 0:
+            return None
+        return sec * NS + nsec, np.array(s.unpack_from(data, off + 4), dtype=np.float64).reshape(n, width)
+
+
+def _block(frame_id: str, names: tuple[str, ...]) -> bytes:
+    out, offset = _string(frame_id, 8)
+    out += struct.pack("<I", len(names))
+    offset += 4
+    for n in names:
+        raw, offset = _string(n, offset)
+        out += raw
+    return out
+
+
+# JointTrajectoryPoint: positions, velocities, accelerations (3 each), effort (empty), time_from_start
+_JOINT = _ChunkCodec(_block("", tuple(JOINT_NAMES)),
+                     (("I", 1), ("d", 3), ("I", 1), ("d", 3), ("I", 1), ("d", 3), ("I", 1), ("I", 2)))
+_JOINT_WIDTH = 15
+# MultiDOFJointTrajectoryPoint: one Transform (translation, rotation x y z w), one Twist velocity, one
+# Twist acceleration (linear, angular), time_from_start
+_CART = _ChunkCodec(_block("base_link", ("end_effector",)),
+                    (("I", 1), ("d", 7), ("I", 1), ("d", 6), ("I", 1), ("d", 6), ("I", 2)))
+_CART_WIDTH = 24
+
+
+def _chunk_arrays(what: str, offsets_ns: np.ndarray | None, *arrays: np.ndarray
+                  ) -> tuple[list[list[list[float]]], list[int]]:
+    rows = [np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in arrays]
+    n = rows[0].shape[0]
+    if any(r.ndim != 2 or r.shape != (n, 3) for r in rows) or n == 0:
+        raise InputError(f"{what} arrays must all be (N, 3) with N >= 1, got {[r.shape for r in rows]}")
+    if offsets_ns is None:
+        return [r.tolist() for r in rows], []
+    off = np.atleast_1d(np.asarray(offsets_ns, dtype=np.int64))
+    if off.shape != (n,) or (off < 0).any():
+        raise InputError(f"{what} offsets_ns must be ({n},) and >= 0 ns, got {off.tolist()!r}")
+    return [r.tolist() for r in rows], off.tolist()
+
+
+def encode_joint_setpoint(t_ns: int, offsets_ns: np.ndarray, position: np.ndarray, velocity: np.ndarray,
+                          acceleration: np.ndarray) -> bytes:
+    """CDR bytes of :func:`delta_description.ros.convert.joint_setpoint_msg` (same arguments)."""
+    (q, qd, qdd), off = _chunk_arrays("joint set-point", offsets_ns, position, velocity, acceleration)
+    flat: list[float | int] = []
+    for a, b, c, o in zip(q, qd, qdd, off, strict=True):
+        flat += (3, *a, 3, *b, 3, *c, 0, o // NS, o % NS)
+    return _JOINT.encode(int(t_ns), flat, len(q))
+
+
+def encode_cartesian_setpoint(t_ns: int, dt_ns: int, position: np.ndarray, velocity: np.ndarray,
+                              acceleration: np.ndarray) -> bytes:
+    """CDR bytes of :func:`delta_description.ros.convert.cartesian_setpoint_msg` (same arguments)."""
+    (p, v, a), _ = _chunk_arrays("Cartesian set-point", None, position, velocity, acceleration)
+    flat: list[float | int] = []
+    for j, (x, y, z) in enumerate(zip(p, v, a, strict=True)):
+        o = j * dt_ns
+        flat += (1, *x, 0.0, 0.0, 0.0, 1.0, 1, *y, 0.0, 0.0, 0.0, 1, *z, 0.0, 0.0, 0.0, o // NS, o % NS)
+    return _CART.encode(int(t_ns), flat, len(p))
+
+
+def _offsets(v: np.ndarray) -> np.ndarray:
+    return v[:, -2].astype(np.int64) * NS + v[:, -1].astype(np.int64)
+
+
+def decode_joint_setpoint(data: bytes) -> tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray]:
+    """:func:`delta_description.ros.convert.joint_setpoint_arrays` of JointTrajectory CDR bytes: the
+    same results, and the same errors (anything but this suite's own layout, and anything the fast
+    path would refuse, goes through rclpy's deserializer and that function)."""
+    got = _JOINT.values(data, _JOINT_WIDTH)
+    if got is not None:
+        t_ns, v = got
+        if (v[:, 0] == 3).all() and (v[:, 4] == 3).all() and (v[:, 8] == 3).all() and (v[:, 12] == 0).all():
+            q, qd, qdd = v[:, 1:4].copy(), v[:, 5:8].copy(), v[:, 9:12].copy()
+            if np.isfinite(v[:, :12]).all():
+                return t_ns, _offsets(v), q, qd, qdd
+    from rclpy.serialization import deserialize_message
+    from trajectory_msgs.msg import JointTrajectory
+
+    from delta_description.ros.convert import joint_setpoint_arrays
+
+    try:
+        msg = deserialize_message(data, JointTrajectory)
+    except Exception as exc:
+        raise InputError(f"not a trajectory_msgs/JointTrajectory ({len(data)} bytes): {exc}") from None
+    return joint_setpoint_arrays(msg)
+
+
+def decode_cartesian_setpoint(data: bytes) -> tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray]:
+    """:func:`delta_description.ros.convert.cartesian_setpoint_arrays` of MultiDOFJointTrajectory CDR
+    bytes (the same results and errors, as :func:`decode_joint_setpoint`)."""
+    got = _CART.values(data, _CART_WIDTH)
+    if got is not None:
+        t_ns, v = got
+        if (v[:, 0] == 1).all() and (v[:, 8] == 1).all() and (v[:, 15] == 1).all():
+            p, vel, acc = v[:, 1:4].copy(), v[:, 9:12].copy(), v[:, 16:19].copy()
+            if np.isfinite(v[:, :22]).all():
+                return t_ns, _offsets(v), p, vel, acc
+    from rclpy.serialization import deserialize_message
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from delta_description.ros.convert import cartesian_setpoint_arrays
+
+    try:
+        msg = deserialize_message(data, MultiDOFJointTrajectory)
+    except Exception as exc:
+        raise InputError(f"not a trajectory_msgs/MultiDOFJointTrajectory ({len(data)} bytes): {exc}") from None
+    return cartesian_setpoint_arrays(msg)
+
+
+# ----- geometry_msgs/PointStamped (the plant's /delta/ee_position, every tick) --------------------------
+_POINT_BLOCKS: dict[str, tuple[bytes, struct.Struct]] = {}
+
+
+def encode_point_stamped(t_ns: int, point: FloatArray, frame_id: str) -> bytes:
+    """CDR bytes of :func:`delta_description.ros.convert.point_stamped_msg` (same arguments)."""
+    if not 0 <= t_ns < _MAX_NS:
+        raise InputError(f"time must be in [0, {_MAX_NS}) ns (builtin_interfaces/Time), got {t_ns}")
+    cached = _POINT_BLOCKS.get(frame_id)
+    if cached is None:
+        block, off = _string(frame_id, 8)
+        cached = _POINT_BLOCKS[frame_id] = (block, struct.Struct("<" + "x" * (-off % 8) + "3d"))
+    block, xyz = cached
+    x, y, z = point
+    return b"".join((_ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), block, xyz.pack(x, y, z)))
+
+
+__all__ = ["decode_cartesian_setpoint", "decode_joint_setpoint", "decode_joint_state", "encode_cartesian_setpoint",
+           "encode_joint_setpoint", "encode_joint_state", "encode_point_stamped"]

@@ -19,7 +19,8 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from delta_description import load_robot
 from delta_description.errors import DeltaError
 from delta_description.ros import interfaces as ifc
-from delta_description.ros.convert import cartesian_setpoint_arrays, diagnostic_array, joint_setpoint_msg
+from delta_description.ros.cdr import decode_cartesian_setpoint, encode_joint_setpoint
+from delta_description.ros.convert import diagnostic_array
 from delta_description.ros.params import ParamSpec, declare_parameters, load_defaults
 from delta_description.ros.run import apply_realtime_priority, run_node
 from delta_kinematics.kinematics import DeltaKinematics
@@ -43,12 +44,13 @@ class IKNode(Node):
         self.rejected = 0
         self.pub = self.create_publisher(JointTrajectory, ifc.JOINT_SETPOINT, ifc.CONTROL_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, ifc.DIAGNOSTICS, 10)
+        # raw: chunks in and out as CDR bytes (delta_description.ros.cdr; message objects cost ms per chunk)
         self.create_subscription(MultiDOFJointTrajectory, ifc.CARTESIAN_SETPOINT, self._on_setpoint,
-                                 ifc.CONTROL_QOS)
+                                 ifc.CONTROL_QOS, raw=True)
 
-    def _on_setpoint(self, msg: MultiDOFJointTrajectory) -> None:
+    def _on_setpoint(self, data: bytes) -> None:
         try:
-            t_ns, offsets, p, v, a = cartesian_setpoint_arrays(msg)
+            t_ns, offsets, p, v, a = decode_cartesian_setpoint(data)
             theta, theta_dot, theta_ddot = inverse_motion(self.kin, p, v, a)
         except DeltaError as exc:
             self.rejected += 1
@@ -58,7 +60,7 @@ class IKNode(Node):
                 self.get_clock().now().to_msg(), "delta: inverse kinematics", "delta_kinematics",
                 DiagnosticStatus.ERROR, f"rejected set-point: {exc}", [("rejected", self.rejected)]))
             return
-        self.pub.publish(joint_setpoint_msg(t_ns, offsets, theta, theta_dot, theta_ddot))
+        self.pub.publish(encode_joint_setpoint(t_ns, offsets, theta, theta_dot, theta_ddot))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -49,11 +49,14 @@ from trajectory_msgs.msg import JointTrajectory
 from delta_description import Robot, load_robot
 from delta_description.errors import DeltaError, InputError, ParameterError
 from delta_description.ros import interfaces as ifc
-from delta_description.ros.cdr import decode_joint_state, encode_joint_state
+from delta_description.ros.cdr import (
+    decode_joint_setpoint,
+    decode_joint_state,
+    encode_joint_state,
+    encode_point_stamped,
+)
 from delta_description.ros.convert import (
     diagnostic_array,
-    joint_setpoint_arrays,
-    point_stamped_msg,
     time_msg,
 )
 from delta_description.ros.params import declare_parameters, load_defaults, specs_from_settings
@@ -135,7 +138,8 @@ class PlantNode(LifecycleNode):
         self.pub_clock = self.create_publisher(Clock, ifc.CLOCK, ifc.CONTROL_QOS) if self.lockstep_mode else None
         self.pub_cmd: Publisher | None = None
         if p["controller"]:  # the loop is closed here: set-points in, the applied commands out (for recorders)
-            self.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, self._on_setpoint, ifc.CONTROL_QOS)
+            self.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, self._on_setpoint, ifc.CONTROL_QOS,
+                                     raw=True)
             self.pub_cmd = self.create_publisher(JointState, self.command_topic, ifc.CONTROL_QOS)
         else:
             # raw: the command's CDR bytes, decoded on the fast path (delta_description.ros.cdr)
@@ -320,7 +324,7 @@ class PlantNode(LifecycleNode):
             if kin is not None:
                 ee = kin.forward(s.position_rad, strict=False)
                 if np.isfinite(ee).all():
-                    self.pub_ee.publish(point_stamped_msg(pub.stamp_ns, ee, ifc.BASE_FRAME))
+                    self.pub_ee.publish(encode_point_stamped(pub.stamp_ns, ee, ifc.BASE_FRAME))
             if pub.command is not None and self.pub_cmd is not None:
                 self.pub_cmd.publish(encode_joint_state(pub.stamp_ns, effort=pub.command))
         log = self.get_logger()
@@ -399,12 +403,12 @@ class PlantNode(LifecycleNode):
         else:
             self._apply(stepper.on_command(t_ns, command, now, self.get_clock().now().nanoseconds))
 
-    def _on_setpoint(self, msg: JointTrajectory) -> None:
+    def _on_setpoint(self, data: bytes) -> None:
         loop = self.loop
         if loop is None:
             return
         try:
-            t_ns, offsets, q, qd, qdd = joint_setpoint_arrays(msg)
+            t_ns, offsets, q, qd, qdd = decode_joint_setpoint(data)
         except InputError as exc:
             self.rejected_setpoints += 1
             self.get_logger().warn(f"rejected set-point #{self.rejected_setpoints}: {exc}", throttle_duration_sec=1.0)
