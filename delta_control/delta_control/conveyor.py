@@ -28,13 +28,13 @@ enters the workspace) is refused with the reason: :class:`SkippedItem`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from delta_control.trajectory.base import Trajectory, TrajectorySamples
-from delta_control.trajectory.feasibility import FeasibilityReport, plan
+from delta_control.trajectory.base import Trajectory, TrajectorySamples, sample_trajectory
+from delta_control.trajectory.feasibility import FeasibilityReport, inverse_dynamics_batch, plan
 from delta_control.trajectory.online import (
     CartesianLimits,
     CartesianState,
@@ -58,6 +58,10 @@ MAX_BELT_SPEED_FRACTION = 0.5
 
 class SkippedItem(LimitError):
     """An item that cannot be picked (in time, or at all); the message says why."""
+
+
+class _TrackTooHard(LimitError):
+    """The descent/lift on the item needs more torque than the pick may use (try slower)."""
 
 
 def belt_velocity(direction: Any, speed_m_s: float, robot: Robot) -> FloatArray:
@@ -379,12 +383,35 @@ class ConveyorPicker:
     def plan_pick(self, item: Item, t_start_s: float, start: FloatArray | None = None) -> PickPlan:
         """Pick ``item`` starting at rest at ``start`` (default: the place point) at ``t_start_s``.
 
+        The descent and the lift take ``descend_s`` and ``lift_s``, lengthened by 1.25x (up to
+        three times) where they would need more than ``limit_fraction`` of the torque limit
+        (moving with the item, far out in the workspace).
+
         Raises:
             SkippedItem: the pick cannot finish while the item is within reach (the reason and
                 the times), or its path never comes within reach.
             LimitError / UnreachableError / SingularityError: the pick trajectory fails a check.
         """
         s = self.settings
+        err: LimitError | None = None
+        for k in range(4):
+            f = 1.25**k
+            try:
+                return self._plan_pick(item, t_start_s, start, replace(s, descend_s=s.descend_s * f,
+                                                                         lift_s=s.lift_s * f))
+            except _TrackTooHard as exc:
+                err = exc
+        raise LimitError(f"item {item.index}: {err}")
+
+    def _track_torque(self, track: TrackItem) -> float:
+        if self.dynamics is None:
+            return 0.0
+        smp = sample_trajectory(track, self.kinematics, np.append(np.arange(0.0, track.duration, self.dt),
+                                                                  track.duration))
+        tau = inverse_dynamics_batch(self.dynamics, smp.joint_position, smp.joint_velocity, smp.joint_acceleration)
+        return float(np.max(np.abs(tau)))
+
+    def _plan_pick(self, item: Item, t_start_s: float, start: FloatArray | None, s: PickSettings) -> PickPlan:
         p0 = self.place if start is None else as_vector3(start, "pick start")
         rest = CartesianState.at_rest(p0)
         t_in, t_out = self.reach_window(item, t_start_s)
@@ -415,6 +442,11 @@ class ConveyorPicker:
         if wait > 1e-9:  # hold at rest, then the time-optimal intercept
             pieces.append(_Hold(p0, wait))
         track = TrackItem(item, self.velocity, t_m, s)
+        tau = self._track_torque(track)
+        tau_max = s.limit_fraction * self.robot.limits.torque_limit_nm
+        if tau > tau_max:
+            raise _TrackTooHard(f"descending onto it and lifting in {s.descend_s:.3f} / {s.lift_s:.3f} s needs "
+                                f"{tau:.3f} N m, more than limit_fraction x limits.torque_limit_nm = {tau_max:.3f} N m")
         lift_end = track.evaluate(track.duration)
         leave = CartesianState(lift_end[0][0], lift_end[1][0], np.zeros(3))
         place = self.online.plan(leave, self.place)

@@ -166,7 +166,8 @@ def _report(client: Any, conveyor: Any, picks: dict[int, tuple[float, ...]], mis
     span = (max(v[4] for v in picks.values()) - min(v[0] for v in picks.values())) if picks else 0.0
     print(f"delta conveyor: {n} picked, {len(missed)} missed of {n + len(missed)}; "
           f"{60.0 * n / span if span > 0 else 0.0:.1f} picks/min over {span:.2f} s of simulated time; "
-          f"peak joint command {float(np.max(conveyor.peak_effort)):.3f} N m")
+          f"peak joint command {float(np.max(conveyor.peak_effort)):.3f} N m (shoulder_{conveyor.peak_at[1] + 1} at "
+          f"t = {conveyor.peak_at[0] * 1e-9:.3f} s)")
     for i, why in sorted(missed.items()):
         print(f"delta conveyor: missed item {i}: {why}")
     if errors and lockstep:

@@ -53,6 +53,8 @@ class ConveyorNode(Node):
         #: largest |joint command| (N m) stamped after the start, per joint
         self.peak_effort = np.zeros(3)
         self.start_ns: int | None = None
+        #: stamp (ns) and joint of the largest command
+        self.peak_at: tuple[int, int] = (-1, -1)
         self.pub_belt = self.create_publisher(Vector3Stamped, ifc.CONVEYOR_BELT, ifc.LATCHED_QOS)
         self.pub_items = self.create_publisher(PointStamped, ifc.CONVEYOR_ITEMS, ifc.GOAL_QOS)
         self.create_subscription(JointState, ifc.JOINT_COMMAND, self._on_command, ifc.CONTROL_QOS)
@@ -86,7 +88,10 @@ class ConveyorNode(Node):
     def _on_command(self, msg: JointState) -> None:
         # stamped after the start only: the queue still holds commands from before it
         if self.start_ns is not None and len(msg.effort) == 3 and time_ns(msg.header.stamp) >= self.start_ns:
-            self.peak_effort = np.maximum(self.peak_effort, np.abs(np.asarray(msg.effort, dtype=np.float64)))
+            e = np.abs(np.asarray(msg.effort, dtype=np.float64))
+            if e.max() > self.peak_effort.max():
+                self.peak_at = (time_ns(msg.header.stamp), int(np.argmax(e)))
+            self.peak_effort = np.maximum(self.peak_effort, e)
 
     def _announce(self, now_ns: int, stamp_at_item_time: bool) -> None:
         if self.begin_ns is None:
