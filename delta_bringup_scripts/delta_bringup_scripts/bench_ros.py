@@ -4,8 +4,14 @@ Measures, with the real node processes (own ROS domain, localhost discovery):
 
 * **lockstep real-time factor**: simulated seconds per wall second while the robot holds, and
   while it follows the thesis circle (a scenario run), at the given control rate;
-* **realtime loop**: achieved plant rate and the jitter of its step period (p50/p99/max, from
-  the stamps of ``/delta/joint_states``), over ``--seconds``;
+* **realtime loop**: ``delta sim --mode realtime --rate R --record DIR`` as a user runs it (the
+  controller in the plant's loop, the recorder running): achieved plant rate and the jitter of its
+  step period (p50/p99/max, share of periods over 2 ms, from the stamps of
+  ``/delta/joint_states``), over ``--seconds``;
+* **hardware path** (``--only hw``): ``delta driver-emulator``, ``delta hw [--rate]``, ``delta
+  target`` and ``--circles`` runs of ``delta circle``: the circle's RMS / median / max as
+  ``delta circle`` prints them, the CPU share of the emulator and of each node process over each
+  circle, and the lockstep figure of the same circle (the in-process runner) as the limit;
 * **latencies** (receive times in a probe process): joint state -> the command answering it;
   Cartesian set-point -> joint set-point (the IK hop); set-point -> the first command at or after
   its stamp.
@@ -16,6 +22,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -120,14 +127,89 @@ def _run_suite(cfg: SuiteConfig, env: dict[str, str], probe: _Probe, measure: Ca
         measure()
 
 
+def _scratch(name: str) -> Path:
+    import tempfile
+
+    return Path(tempfile.mkdtemp(prefix=f"delta_bench_{name}_"))
+
+
+def _run_command(args: list[str], env: dict[str, str], measure: Callable[[], None]) -> None:
+    """Run ``delta ARGS`` (as a user would) until its suite is up, ``measure()``, stop it (Ctrl-C)."""
+    from delta_bringup_scripts.cli_process import DeltaProcess
+
+    proc = DeltaProcess(args, env)
+    try:
+        proc.expect("Ctrl-C to stop", 120.0)
+        measure()
+    finally:
+        proc.stop()
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of a process and its threads so far, s (Linux /proc)."""
+    import os
+
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _hw_measure(args: argparse.Namespace, env: dict[str, str]) -> None:
+    """``delta driver-emulator`` + ``delta hw`` + ``delta circle`` (N runs), as a user runs them; the
+    circle's RMS / median / max, each process's CPU share, and the lockstep figure of the circle."""
+    import os
+    import re
+    import tempfile
+
+    from delta_bringup_scripts.cli_process import DeltaProcess, run_delta
+
+    link = os.path.join(tempfile.gettempdir(), f"ttyDELTA-bench-{os.getpid()}")
+    emu = DeltaProcess(["driver-emulator", "--link", link], env)
+    hw: DeltaProcess | None = None
+    try:
+        emu.expect(r"driver boards on (\S+)", 30.0)
+        rate = [] if args.hw_rate is None else ["--rate", f"{args.hw_rate:g}"]
+        hw = DeltaProcess(["hw", "--port", link, *rate], env)
+        hw.expect("Ctrl-C to stop", 120.0)
+        shown = next((x for x in hw.lines if x.startswith("delta hw: plant node")), "")
+        _say(f"  hw: {shown.strip()}")
+        out = run_delta(["target", "0.05", "0.05", "-0.7", "--timeout", "60"], env, 90.0)
+        m = re.search(r"final error ([0-9.]+) mm", out.stdout)
+        _say(f"    target: final error {m.group(1) if m else '?'} mm")
+        pids = {"emulator": emu.proc.pid, **hw.pids()}
+        for k in range(args.circles):
+            cpu0 = {n: _cpu_s(p) for n, p in pids.items()}
+            t0 = time.monotonic()
+            out = run_delta(["circle", "--timeout", "60"], env, 120.0)
+            wall = time.monotonic() - t0
+            cpu = {n: (_cpu_s(p) - cpu0[n]) / wall * 100.0 for n, p in pids.items()}
+            m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
+            res = (f"RMS {m.group(2)} mm, median {m.group(3)} mm, max {m.group(4)} mm ({m.group(1)} samples)"
+                   if m else f"no result (exit {out.returncode}): {out.stdout[-300:]} {out.stderr[-300:]}")
+            _say(f"    circle {k + 1}: {res}")
+            _say("      CPU over the circle, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
+    finally:
+        if hw is not None:
+            hw.stop()
+        emu.stop()
+    from delta_control.scenarios import run_scenario
+
+    ref = run_scenario("thesis-circle", args.controller)
+    err = np.linalg.norm(ref.log.cartesian_true - ref.log.reference.cartesian_position, axis=1) * 1e3
+    _say(f"    the limit: the same circle in lockstep (delta run thesis-circle --controller {args.controller}): "
+         f"RMS {np.sqrt(np.mean(err**2)):.4f} mm, median {np.median(err):.4f} mm, max {err.max():.4f} mm")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="delta bench ros", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="control rate (default 1000)")
     parser.add_argument("--seconds", type=float, default=8.0, metavar="S", help="wall time per measurement")
     parser.add_argument("--controller", default="ctc", choices=("pid", "pdg", "ctc", "mpc"))
-    parser.add_argument("--only", choices=("lockstep", "circle", "realtime"), default=None,
+    parser.add_argument("--only", choices=("lockstep", "circle", "realtime", "hw"), default=None,
                         help="run one measurement only")
+    parser.add_argument("--hw-rate", type=float, default=None, metavar="HZ",
+                        help="delta hw rate for the hw measurement (default: delta hw's own default)")
+    parser.add_argument("--circles", type=int, default=3, metavar="N", help="delta circle runs on delta hw (default 3)")
     args = parser.parse_args(argv)
     import rclpy
 
@@ -191,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
             probe.clear()
 
             def realtime_measure() -> None:
-                probe.spin(2.0)
+                probe.spin(30.0, until=lambda: len(probe.rx["state"]) > 500)  # past start-up
                 probe.clear()
                 probe.spin(args.seconds)
                 st = probe.rx["state"]
@@ -200,15 +282,16 @@ def main(argv: list[str] | None = None) -> int:
                 if periods.size == 0:
                     _say("  realtime: no samples")
                     return
-                _say(f"  realtime: {1.0 / np.mean(periods):.0f} Hz achieved (target {args.rate:g}); "
-                      f"step period {_pct(periods)}")
-                _say(f"    joint state -> command: {_pct(_latency(st, probe.rx['cmd']))}")
-                _say(f"    set-point -> first command at/after its stamp: "
-                      f"{_pct(_latency(probe.rx['cart'], probe.rx['cmd'], at_or_after=True))}")
+                late = float(np.mean(periods > 2e-3)) * 100.0
+                _say(f"  realtime (delta sim --mode realtime --rate {args.rate:g} --record, controller in the plant's "
+                     f"loop): {1.0 / np.mean(periods):.0f} Hz achieved; step period {_pct(periods)}; "
+                     f"{late:.2f} % of periods > 2 ms")
 
             if args.only in (None, "realtime"):
-                _run_suite(SuiteConfig(controller=args.controller, rate_hz=args.rate, time_mode="realtime"), env,
-                           probe, realtime_measure)
+                _run_command(["sim", "--mode", "realtime", "--rate", f"{args.rate:g}", "--controller", args.controller,
+                              "--record", str(_scratch("realtime"))], env, realtime_measure)
+            if args.only in (None, "hw"):
+                _hw_measure(args, env)
         finally:
             probe.node.destroy_node()
             rclpy.try_shutdown()

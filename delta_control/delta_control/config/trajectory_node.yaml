@@ -19,7 +19,7 @@ trajectory_node:
     fastest_torque_margin: 0.85
     check_torque: true
     lead_s: 0.2
-    chunk_steps: 10
+    chunk_steps: 50
     lockstep_chunk_steps: 50
     conveyor_place_position: [-0.15, 0.1, -0.645]
     conveyor_pick_dwell_s: 0.1

@@ -112,7 +112,7 @@ PARAMS = [
     ParamSpec("lead_s", float, "realtime: send each set-point this long before its stamp, s (the controller "
               "looks it up by the joint state's stamp, so DDS delay does not lag the reference)", min=0.0, max=1.0),
     ParamSpec("chunk_steps", int, "realtime: control ticks per set-point message (each message carries that many "
-              "samples, plus the preview)", min=1, max=1000),
+              "samples, plus the preview); at most half of lead_s is used", min=1, max=1000),
     ParamSpec("lockstep_chunk_steps", int, "lockstep: ticks per set-point message; the node keeps two chunks ahead of "
               "/clock, so the set-point chain (this node, IK) works once per chunk instead of once per tick and is "
               "off the plant-controller critical path (1 = one message per tick, one tick ahead)", min=1, max=1000),
@@ -141,7 +141,10 @@ class TrajectoryNode(Node):
         self.preview = p["preview_steps"]
         self.lockstep = p["time_mode"] == "lockstep"
         self.lead_steps = 0 if self.lockstep else math.ceil(p["lead_s"] / self.dt - 1e-9)
-        self.chunk = p["lockstep_chunk_steps"] if self.lockstep else p["chunk_steps"]
+        # realtime: a chunk must span less than the lead, or the set-points run out before the next
+        # timer (at most half the lead: 50 ticks = 50 ms at 1 kHz, 20 ticks at 200 Hz with lead 0.2 s)
+        self.chunk = (p["lockstep_chunk_steps"] if self.lockstep
+                      else max(1, min(p["chunk_steps"], self.lead_steps // 2)))
         #: lockstep: keep set-points this many ticks ahead of /clock (two chunks; one tick ahead at chunk 1)
         self.lockstep_ahead = 2 * self.chunk if self.chunk > 1 else 1
         self.requests = 0
