@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import Any
 
 import numpy as np
 
@@ -142,17 +143,21 @@ def decode_joint_state(data: bytes, *, need: str = "pve") -> tuple[int, FloatArr
     return _decode_slow(data, need)
 
 
-def _decode_slow(data: bytes, need: str) -> tuple[int, FloatArray, FloatArray, FloatArray]:
+def _deserialize(data: bytes, cls: Any) -> Any:
+    """rclpy's deserializer, its failure as an InputError naming the type (the general path)."""
     from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
 
     try:
-        msg = deserialize_message(data, JointState)
+        return deserialize_message(data, cls)
     except Exception as exc:  # rclpy raises a bare RuntimeError-like error for garbage
-        raise InputError(f"not a sensor_msgs/JointState ({len(data)} bytes): {exc}") from None
-    return joint_state_arrays(msg, need=need)
+        name = f"{cls.__module__.split('.')[0]}/{cls.__name__}"
+        raise InputError(f"not a {name} ({len(data)} bytes): {exc}") from None
 
 
+def _decode_slow(data: bytes, need: str) -> tuple[int, FloatArray, FloatArray, FloatArray]:
+    from sensor_msgs.msg import JointState
+
+    return joint_state_arrays(_deserialize(data, JointState), need=need)
 
 
 # ----- set-point chunks: JointTrajectory and MultiDOFJointTrajectory -------------------------------
@@ -292,16 +297,11 @@ def decode_joint_setpoint(data: bytes) -> tuple[int, np.ndarray, FloatArray, Flo
             q, qd, qdd = v[:, 1:4].copy(), v[:, 5:8].copy(), v[:, 9:12].copy()
             if np.isfinite(v[:, :12]).all():
                 return t_ns, _offsets(v), q, qd, qdd
-    from rclpy.serialization import deserialize_message
     from trajectory_msgs.msg import JointTrajectory
 
     from delta_description.ros.convert import joint_setpoint_arrays
 
-    try:
-        msg = deserialize_message(data, JointTrajectory)
-    except Exception as exc:
-        raise InputError(f"not a trajectory_msgs/JointTrajectory ({len(data)} bytes): {exc}") from None
-    return joint_setpoint_arrays(msg)
+    return joint_setpoint_arrays(_deserialize(data, JointTrajectory))
 
 
 def decode_cartesian_setpoint(data: bytes) -> tuple[int, np.ndarray, FloatArray, FloatArray, FloatArray]:
@@ -314,16 +314,11 @@ def decode_cartesian_setpoint(data: bytes) -> tuple[int, np.ndarray, FloatArray,
             p, vel, acc = v[:, 1:4].copy(), v[:, 9:12].copy(), v[:, 16:19].copy()
             if np.isfinite(v[:, :22]).all():
                 return t_ns, _offsets(v), p, vel, acc
-    from rclpy.serialization import deserialize_message
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
     from delta_description.ros.convert import cartesian_setpoint_arrays
 
-    try:
-        msg = deserialize_message(data, MultiDOFJointTrajectory)
-    except Exception as exc:
-        raise InputError(f"not a trajectory_msgs/MultiDOFJointTrajectory ({len(data)} bytes): {exc}") from None
-    return cartesian_setpoint_arrays(msg)
+    return cartesian_setpoint_arrays(_deserialize(data, MultiDOFJointTrajectory))
 
 
 # ----- geometry_msgs/PointStamped (the plant's /delta/ee_position, every tick) --------------------------
