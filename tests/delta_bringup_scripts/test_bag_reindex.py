@@ -159,6 +159,17 @@ def test_a_damaged_chunk_ends_the_recovery_there(full_bag: Path, tmp_path: Path)
     _check_opens_everywhere(tmp_path / "fixed", read_bag(full_bag).messages[: res.messages])
 
 
+def test_a_bare_file_outside_a_bag_folder_is_repaired_without_metadata_yaml(full_bag: Path, tmp_path: Path) -> None:
+    data = (full_bag / "full_0.mcap").read_bytes()
+    loose = tmp_path / "loose.mcap"
+    loose.write_bytes(data[: len(data) // 3])
+    res = reindex(loose)
+    assert res.rewritten and res.metadata_yaml is None and not (tmp_path / "metadata.yaml").exists()
+    assert "metadata.yaml" not in res.summary()
+    with AnyReader([loose]) as reader:  # rosbags opens a bare, complete .mcap file
+        assert sum(c.msgcount for c in reader.connections) == res.messages > 0
+
+
 def test_refusals(full_bag: Path, tmp_path: Path) -> None:
     data = (full_bag / "full_0.mcap").read_bytes()
     (tmp_path / "short.mcap").write_bytes(data[:20])  # magic and part of the header record

@@ -19,7 +19,9 @@ written after it).
 
 In place (the default) the new file replaces the old one only once it is complete (written next
 to it, then renamed); ``out`` writes a new bag folder instead and leaves the source untouched. A
-file that is already complete is not rewritten in place (only ``metadata.yaml``).
+file that is already complete is not rewritten in place (only ``metadata.yaml``). A bare ``.mcap``
+file outside a bag folder (its folder not named after it, no ``metadata.yaml`` there) gets no
+``metadata.yaml`` (the repaired file alone opens everywhere).
 """
 
 from __future__ import annotations
@@ -130,6 +132,8 @@ class ReindexResult:
     reason: str | None
     skipped_messages: int = 0
     notes: list[str] = field(default_factory=list)
+    #: The ``metadata.yaml`` written (``None``: a bare ``.mcap`` file outside a bag folder).
+    metadata_yaml: Path | None = None
 
     def summary(self) -> str:
         """A few lines for the terminal."""
@@ -140,8 +144,9 @@ class ReindexResult:
                     else "nothing dropped")
             head = (f"{self.source}: recovered {self.messages} messages on {len(self.topics)} topics from "
                     f"{self.chunks} complete chunks; {lost} ({self.reason})")
-        what = (f"wrote {self.mcap_path} (summary, indexes) and {self.bag / 'metadata.yaml'}" if self.rewritten
-                else f"wrote {self.bag / 'metadata.yaml'}")
+        wrote = ([f"{self.mcap_path} (summary, indexes)"] if self.rewritten else []) + \
+            ([str(self.metadata_yaml)] if self.metadata_yaml is not None else [])
+        what = f"wrote {' and '.join(wrote)}" if wrote else "nothing to write"
         return "\n".join([head, *self.notes, what])
 
 
@@ -324,20 +329,24 @@ def _copy_records(path: Path, limit: int, copy: _Copy) -> tuple[int, str | None]
     return good, None
 
 
-def _target(source: Path, mcap_path: Path, out: Path | None) -> tuple[Path, Path]:
-    """The bag folder and MCAP file to write."""
+def _target(source: Path, mcap_path: Path, out: Path | None) -> tuple[Path, Path, bool]:
+    """The bag folder and MCAP file to write, and whether the folder gets a ``metadata.yaml`` (not
+    for a bare ``.mcap`` file in a folder that is not its bag folder)."""
     if out is None:
         folder = source if source.is_dir() else mcap_path.parent
+        if not source.is_dir() and mcap_path.name != f"{folder.name}_0.mcap" \
+                and not (folder / "metadata.yaml").is_file():
+            return folder, mcap_path, False
         others = [p for p in folder.glob("*.mcap") if p != mcap_path]
         if others:
             raise InputError(f"{folder} holds other MCAP files too ({[p.name for p in others]}): its metadata.yaml "
                              "cannot describe this one alone; use --out DIR")
-        return folder, mcap_path
+        return folder, mcap_path, True
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(f"output bag folder {out} exists and is not empty")
     if out.resolve() == mcap_path.parent.resolve():
         raise InputError(f"output folder {out} is the source bag's folder; leave --out away to reindex in place")
-    return out, out / f"{out.name}_0.mcap"
+    return out, out / f"{out.name}_0.mcap", True
 
 
 @dataclass(frozen=True)
@@ -351,20 +360,21 @@ class ExtraTopic:
     qos: Sequence[Mapping[str, Any]] = ()
 
 
-def _source(path: Path | str, out: Path | str | None) -> tuple[Path, Path, Path, Path, Scan, _Layout]:
-    """Source path, its MCAP file, the folder and file to write, the scan and layout of the source.
+def _source(path: Path | str, out: Path | str | None) -> tuple[Path, Path, Path, Path, bool, Scan, _Layout]:
+    """Source path, its MCAP file, the folder and file to write, whether a ``metadata.yaml`` goes
+    with it, the scan and layout of the source.
 
     Raises:
         InputError: no bag, not MCAP, header cut off, or an output folder that cannot be used.
     """
     source = Path(path)
     src = mcap_file(source)
-    folder, dest = _target(source, src, None if out is None else Path(out))
+    folder, dest, with_yaml = _target(source, src, None if out is None else Path(out))
     sc = scan(src)
     layout = _layout(src, sc.good_end)
     if layout.header is None:
         raise InputError(f"{src} ends before its MCAP header is complete ({sc.size} bytes): nothing to recover")
-    return source, src, folder, dest, sc, layout
+    return source, src, folder, dest, with_yaml, sc, layout
 
 
 def rewrite(path: Path | str, out: Path | str | None = None,
@@ -377,7 +387,7 @@ def rewrite(path: Path | str, out: Path | str | None = None,
     """
     from mcap.writer import Writer
 
-    source, src, folder, dest, sc, layout = _source(path, out)
+    source, src, folder, dest, with_yaml, sc, layout = _source(path, out)
     profile, library = layout.header or ("", "")
     folder.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(dest.name + ".reindex-tmp")
@@ -413,10 +423,10 @@ def rewrite(path: Path | str, out: Path | str | None = None,
         os.replace(tmp, dest)
     finally:
         tmp.unlink(missing_ok=True)
-    write_metadata_yaml(folder, info)
+    meta = write_metadata_yaml(folder, info) if with_yaml else None
     notes = [f"{copy.skipped} messages of channels never declared were left out"] if copy.skipped else []
     return ReindexResult(source, folder, dest, sc.closed and reason is None, True, copy.messages - copy.added,
-                         copy.counts(), copy.chunks, good, dropped, reason, copy.skipped, notes)
+                         copy.counts(), copy.chunks, good, dropped, reason, copy.skipped, notes, meta)
 
 
 def reindex(path: Path | str, out: Path | str | None = None) -> ReindexResult:
@@ -429,12 +439,11 @@ def reindex(path: Path | str, out: Path | str | None = None) -> ReindexResult:
     Raises:
         InputError: no bag there, not an MCAP file, or the MCAP header itself is cut off.
     """
-    source, src, folder, dest, sc, _ = _source(path, out)
+    source, src, folder, dest, with_yaml, sc, _ = _source(path, out)
     if sc.closed and out is None:  # nothing to repair in the file: metadata.yaml from what it holds
         copy = _Copy(None)
         _copy_records(src, sc.good_end, copy)
-        folder.mkdir(parents=True, exist_ok=True)
-        write_metadata_yaml(folder, copy.bag_metadata(dest.name))
+        meta = write_metadata_yaml(folder, copy.bag_metadata(dest.name)) if with_yaml else None
         return ReindexResult(source, folder, dest, True, False, copy.messages, copy.counts(), copy.chunks,
-                             sc.size, 0, None, copy.skipped)
+                             sc.size, 0, None, copy.skipped, [], meta)
     return rewrite(path, out)
