@@ -19,9 +19,13 @@ from delta_bringup_scripts.bag.writer import BagWriter, qos_profile_dict
 from delta_description.errors import InputError
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
+#: Every type the suite publishes or a bag carries (and what a recording of /rosout or parameter
+#: events would): their hashes must be the ones the publishers announce.
 TYPES = ["sensor_msgs/msg/JointState", "trajectory_msgs/msg/JointTrajectory",
          "trajectory_msgs/msg/MultiDOFJointTrajectory", "geometry_msgs/msg/PointStamped",
-         "rosgraph_msgs/msg/Clock", "diagnostic_msgs/msg/DiagnosticArray", "std_msgs/msg/String"]
+         "rosgraph_msgs/msg/Clock", "diagnostic_msgs/msg/DiagnosticArray", "std_msgs/msg/String",
+         "geometry_msgs/msg/Point", "geometry_msgs/msg/Vector3Stamped", "visualization_msgs/msg/MarkerArray",
+         "lifecycle_msgs/msg/TransitionEvent", "rcl_interfaces/msg/Log", "rcl_interfaces/msg/ParameterEvent"]
 
 
 def _installed_hash(type_name: str) -> str:

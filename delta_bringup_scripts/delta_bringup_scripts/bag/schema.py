@@ -5,7 +5,11 @@ on, depth first, each once, introduced by a line of 80 ``=`` and ``MSG: pkg/Type
 ``ros2msg``), and the type's RIHS01 hash. Both come from ``rosbags``: its ROS 2 Jazzy type store
 generates the definition (``Typestore.generate_msgdef``; comments and blank lines are not kept,
 fields, constants and bounds are) and computes the hash (``Typestore.hash_rihs01``: the same
-value as the type-hash JSON rosidl installs next to the ``.msg`` file, which a test checks).
+value as the type-hash JSON rosidl installs next to the ``.msg`` file, which a test checks for
+every type the suite records). Known difference: rosbags 0.11.9 hashes a ``char`` field as
+``uint8``, so for the few types with one (``std_msgs/Char``, ``rmw_dds_common/Gid`` and what uses
+them) its hash is not rosidl's; the bag then still opens in rosbags (which checks the stored hash
+against its own) but names another hash than the publishers. The suite records none of them.
 
 The one thing no library does here without rclpy: a type that is not in the Jazzy store (a
 package of one's own) is looked up as ``<prefix>/share/<pkg>/msg/<Type>.msg`` under the prefixes
