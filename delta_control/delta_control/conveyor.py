@@ -406,12 +406,25 @@ class ConveyorPicker:
     def _track_torque(self, track: TrackItem) -> float:
         if self.dynamics is None:
             return 0.0
-        smp = sample_trajectory(track, self.kinematics, np.append(np.arange(0.0, track.duration, self.dt),
+        step = self.online.settings.coarse_dt_s  # the whole pick is checked on the control grid afterwards
+        smp = sample_trajectory(track, self.kinematics, np.append(np.arange(0.0, track.duration, step),
                                                                   track.duration))
         tau = inverse_dynamics_batch(self.dynamics, smp.joint_position, smp.joint_velocity, smp.joint_acceleration)
         return float(np.max(np.abs(tau)))
 
     def _plan_pick(self, item: Item, t_start_s: float, start: FloatArray | None, s: PickSettings) -> PickPlan:
+        """The pick with the intercept and the place move fitted on the coarse grid, the whole
+        checked on the control grid; if that check finds a peak between the coarse samples, again
+        with both fitted on the control grid."""
+        try:
+            return self._plan_pick_once(item, t_start_s, start, s, careful=False)
+        except (_TrackTooHard, SkippedItem):
+            raise
+        except LimitError:
+            return self._plan_pick_once(item, t_start_s, start, s, careful=True)
+
+    def _plan_pick_once(self, item: Item, t_start_s: float, start: FloatArray | None, s: PickSettings,
+                        careful: bool) -> PickPlan:
         p0 = self.place if start is None else as_vector3(start, "pick start")
         rest = CartesianState.at_rest(p0)
         t_in, t_out = self.reach_window(item, t_start_s)
@@ -420,24 +433,26 @@ class ConveyorPicker:
             raise SkippedItem(f"item {item.index}: its reachable stretch lasts {t_out - t_in:.3f} s, shorter than the "
                               f"{s.track_s:.3f} s on it (descend, dwell, lift)")
         t_m = max(t_in, t_start_s)
-        box = self.online.plan(rest, self._hover(item, t_m), self.velocity).limits
+        fit = self.online.fit
+        _, box, _ = fit(rest, self._hover(item, t_m), self.velocity, fine=careful)
+        intercept_box = box
         for _ in range(4):  # the box the joint limits allow for the intercept found, then the meeting
             t_m, duration = self._meeting(rest, item, t_in, t_start_s, t_m, box)
             if t_m > latest_meet:
                 break
-            intercept = self.online.plan(rest, self._hover(item, t_m), self.velocity, limits=box)
-            if intercept.limits == box:
+            intercept, intercept_box, _ = fit(rest, self._hover(item, t_m), self.velocity, limits=box, fine=careful)
+            if intercept_box == box:
                 break
-            box = intercept.limits  # lowered for this target: find the meeting again
+            box = intercept_box  # lowered for this target: find the meeting again
         if t_m > latest_meet:
             raise SkippedItem(
                 f"item {item.index} cannot be reached in time: the earliest meeting is at t = {t_m:.3f} s (from "
                 f"t = {t_start_s:.3f} s, {duration:.3f} s to get there), but it leaves the reachable zone at "
                 f"t = {t_out:.3f} s, so the pick must start by t = {latest_meet:.3f} s")
-        if intercept.limits != box:
+        if intercept_box != box:
             raise LimitError(f"item {item.index}: no intercept box settled within the joint limits in 4 rounds "
-                             f"(last {intercept.limits})")
-        wait = t_m - t_start_s - intercept.trajectory.duration
+                             f"(last {intercept_box})")
+        wait = t_m - t_start_s - intercept.duration
         pieces: list[Trajectory] = []
         if wait > 1e-9:  # hold at rest, then the time-optimal intercept
             pieces.append(_Hold(p0, wait))
@@ -449,8 +464,8 @@ class ConveyorPicker:
                                 f"{tau:.3f} N m, more than limit_fraction x limits.torque_limit_nm = {tau_max:.3f} N m")
         lift_end = track.evaluate(track.duration)
         leave = CartesianState(lift_end[0][0], lift_end[1][0], np.zeros(3))
-        place = self.online.plan(leave, self.place)
-        pieces += [intercept.trajectory, track, place.trajectory]
+        place, _, _ = fit(leave, self.place, fine=careful)
+        pieces += [intercept, track, place]
         if s.place_dwell_s > 0.0:
             pieces.append(_Hold(self.place, s.place_dwell_s))
         chain = ChainedTrajectory(pieces)

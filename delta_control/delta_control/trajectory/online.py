@@ -304,16 +304,12 @@ class OnlinePlanner:
         return r_speed, r_acc
 
     # ----- planning ------------------------------------------------------------------------------
-    def plan(self, start: CartesianState, goal: Any = None, goal_velocity: Any = (0.0, 0.0, 0.0), *,
-             minimum_duration_s: float | None = None, stop: bool = False,
-             limits: CartesianLimits | None = None) -> OnlinePlan:
-        """The fastest jerk-limited trajectory from ``start`` to ``goal`` (m) at ``goal_velocity``
-        (m/s), or with ``stop=True`` to rest wherever that is, within every limit.
-
-        Raises:
-            InputError: a non-finite goal or velocity. UnreachableError / LimitError /
-                SingularityError: from the feasibility check of the result, naming the limit.
-        """
+    def fit(self, start: CartesianState, goal: Any = None, goal_velocity: Any = (0.0, 0.0, 0.0), *,
+            minimum_duration_s: float | None = None, stop: bool = False, limits: CartesianLimits | None = None,
+            fine: bool = False) -> tuple[RuckigTrajectory, CartesianLimits, int]:
+        """The ruckig trajectory and the box it settled on (and the rounds it took), checked on the
+        coarse grid only (``fine``: on the control grid too); no final feasibility check -- for a
+        piece of a longer trajectory that is checked as a whole (:meth:`plan` checks it alone)."""
         if stop:
             target = CartesianState(start.position, np.zeros(3), np.zeros(3))
             probe = np.stack([start.position, start.position + start.velocity * 0.1])
@@ -328,24 +324,45 @@ class OnlinePlanner:
         s = self.settings
         traj = RuckigTrajectory(start, target, box, minimum_duration_s=minimum_duration_s, stop=stop)
         rounds = 0
-        fine = False  # coarse grid first; once that passes, the control grid (peaks between coarse samples)
+        on_grid = False  # coarse grid first; then, with ``fine``, the control grid (peaks between coarse samples)
         while rounds < s.max_iterations:
             rounds += 1
             if traj.duration > s.max_duration_s:
                 raise LimitError(f"the online trajectory would take {traj.duration:.3g} s, longer than the longest "
                                  f"move, {s.max_duration_s:g} s")
-            step = self.dt if fine else s.coarse_dt_s
+            step = self.dt if on_grid else s.coarse_dt_s
             t = np.append(np.arange(0.0, traj.duration, step), traj.duration)
             r_speed, r_acc = self._ratios(sample_trajectory(traj, self.kin, t))
             if r_speed <= 1.0 and r_acc <= 1.0:
-                if fine:
+                if on_grid or not fine:
                     break
-                fine = True
+                on_grid = True
                 continue
             box = box.scaled(velocity=0.97 / r_speed if r_speed > 1.0 else 1.0,
                              acceleration=0.97 / r_acc if r_acc > 1.0 else 1.0)
             traj = RuckigTrajectory(start, target, box, minimum_duration_s=minimum_duration_s, stop=stop)
-        samples, report = plan(traj, self.robot, self.kin, self.dt, self.dynamics)  # raises the binding limit
+        return traj, box, rounds
+
+    def plan(self, start: CartesianState, goal: Any = None, goal_velocity: Any = (0.0, 0.0, 0.0), *,
+             minimum_duration_s: float | None = None, stop: bool = False,
+             limits: CartesianLimits | None = None) -> OnlinePlan:
+        """The fastest jerk-limited trajectory from ``start`` to ``goal`` (m) at ``goal_velocity``
+        (m/s), or with ``stop=True`` to rest wherever that is, within every limit: :meth:`fit` on
+        the coarse grid, then the feasibility check on the control grid; if that finds a peak
+        between the coarse samples, the box is fitted on the control grid and checked again.
+
+        Raises:
+            InputError: a non-finite goal or velocity. UnreachableError / LimitError /
+                SingularityError: from the feasibility check of the result, naming the limit.
+        """
+        kw: dict[str, Any] = {"minimum_duration_s": minimum_duration_s, "stop": stop}
+        traj, box, rounds = self.fit(start, goal, goal_velocity, limits=limits, **kw)
+        try:
+            samples, report = plan(traj, self.robot, self.kin, self.dt, self.dynamics)
+        except LimitError:
+            traj, box, more = self.fit(start, goal, goal_velocity, limits=box, fine=True, **kw)
+            rounds += more
+            samples, report = plan(traj, self.robot, self.kin, self.dt, self.dynamics)  # raises the binding limit
         return OnlinePlan(traj, samples, report, box, rounds)
 
     def with_settings(self, **changes: Any) -> OnlinePlanner:
