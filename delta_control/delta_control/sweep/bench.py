@@ -11,6 +11,9 @@ Phases, all on the same points (``--points`` short runs of one scenario, a grid 
 3. **empty tasks**: ``--empty`` tasks that do nothing, on the 1-worker cluster: the engine's
    own cost per task (scheduling, serialisation, the round trip), without a run.
 
+Both clusters are started (and warmed) first; then the phases run interleaved ``--repeat``
+times and each keeps its fastest batch (the machine is shared: load from other jobs hits every
+phase alike).
 Per-run overhead = (1-worker batch time - plain loop time) / points. The ratio 2 workers /
 1 worker is what the second core buys (on a 2-core machine with other load, less than 2).
 """
@@ -50,19 +53,15 @@ def _batch(engine: Engine, points: list[SweepPoint]) -> tuple[float, list[dict[s
     return dt, [r for r, _ in out]
 
 
-def _cluster(workers: int, points: list[SweepPoint]) -> dict[str, Any]:
+def _start(workers: int, points: list[SweepPoint]) -> tuple[Engine, float, float]:
+    """A started LocalCluster whose every worker has run one warm-up point (imports, models)."""
     t0 = time.perf_counter()
-    with Engine(ClusterConfig(workers=workers)) as engine:
-        started = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        # One warm-up point per worker, pinned, so every worker has imported and built its models.
-        addrs = sorted(engine.client.scheduler_info(n_workers=-1)["workers"])
-        warm = [engine.client.submit(run_point, points[0], pure=False, workers=[a]) for a in addrs]
-        engine.client.gather(warm)
-        warmed = time.perf_counter() - t1
-        batch, results = _batch(engine, points)
-    return {"start_s": started, "warm_s": warmed, "batch_s": batch, "runs_per_min": 60.0 * len(points) / batch,
-            "results": results}
+    engine = Engine(ClusterConfig(workers=workers)).__enter__()
+    started = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    addrs = sorted(engine.client.scheduler_info(n_workers=-1)["workers"])
+    engine.client.gather([engine.client.submit(run_point, points[0], pure=False, workers=[a]) for a in addrs])
+    return engine, started, time.perf_counter() - t1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--points", type=int, default=24, help="runs per phase (default 24)")
     ap.add_argument("--full", action="store_true", help="full-length scenario runs (default: --short ones)")
     ap.add_argument("--empty", type=int, default=200, help="empty tasks for the engine's own cost (default 200)")
+    ap.add_argument("--repeat", type=int, default=3, help="batches per phase, the best counts (default 3)")
     args = ap.parse_args(argv)
     if args.points < 2:
         ap.error(f"--points must be >= 2, got {args.points}")
@@ -81,29 +81,43 @@ def main(argv: list[str] | None = None) -> int:
     print(f"delta bench sweep: {n} runs of {args.scenario}{'' if args.full else ' --short'} / {args.controller}, "
           f"{os.cpu_count()} cores", flush=True)
     run_point(points[0])  # warm-up: imports and model construction
-    t0 = time.perf_counter()
-    plain = [run_point(p) for p in points]
-    t_plain = time.perf_counter() - t0
-    print(f"  plain loop:   {t_plain:7.2f} s  {60 * n / t_plain:7.1f} runs/min  ({1e3 * t_plain / n:.0f} ms per run)",
-          flush=True)
-    one = _cluster(1, points)
-    print(f"  1 worker:     {one['batch_s']:7.2f} s  {one['runs_per_min']:7.1f} runs/min  (cluster start "
-          f"{one['start_s']:.2f} s, warm-up {one['warm_s']:.2f} s)", flush=True)
-    two = _cluster(2, points)
-    print(f"  2 workers:    {two['batch_s']:7.2f} s  {two['runs_per_min']:7.1f} runs/min  (cluster start "
-          f"{two['start_s']:.2f} s, warm-up {two['warm_s']:.2f} s)", flush=True)
-    with Engine(ClusterConfig(workers=1)) as engine:
-        engine.client.submit(_nothing, 0, pure=False).result()
-        t1 = time.perf_counter()
-        engine.map(_nothing, list(range(args.empty)))
-        t_empty = time.perf_counter() - t1
-    overhead = (one["batch_s"] - t_plain) / n
-    print(f"  ratio 2 / 1 workers: {two['runs_per_min'] / one['runs_per_min']:.2f}x")
+    one, start1, warm1 = _start(1, points)
+    try:
+        two, start2, warm2 = _start(2, points)
+    except BaseException:
+        one.close()
+        raise
+    best = {"plain": float("inf"), "one": float("inf"), "two": float("inf"), "empty": float("inf")}
+    plain: list[dict[str, Any]] = []
+    two_results: list[dict[str, Any]] = []
+    try:
+        # Phases interleaved, best of --repeat each: load from other jobs hits them alike.
+        for _ in range(max(1, args.repeat)):
+            t0 = time.perf_counter()
+            plain = [run_point(p) for p in points]
+            best["plain"] = min(best["plain"], time.perf_counter() - t0)
+            best["one"] = min(best["one"], _batch(one, points)[0])
+            dt, two_results = _batch(two, points)
+            best["two"] = min(best["two"], dt)
+            t1 = time.perf_counter()
+            one.map(_nothing, list(range(args.empty)))
+            best["empty"] = min(best["empty"], time.perf_counter() - t1)
+    finally:
+        two.close()  # the reverse of the start: each cluster restores the log levels it found
+        one.close()
+    t_plain, t_one, t_two, t_empty = best["plain"], best["one"], best["two"], best["empty"]
+    print(f"  plain loop:   {t_plain:7.2f} s  {60 * n / t_plain:7.1f} runs/min  ({1e3 * t_plain / n:.0f} ms per run)")
+    print(f"  1 worker:     {t_one:7.2f} s  {60 * n / t_one:7.1f} runs/min  (cluster start {start1:.2f} s, "
+          f"warm-up {warm1:.2f} s)")
+    print(f"  2 workers:    {t_two:7.2f} s  {60 * n / t_two:7.1f} runs/min  (cluster start {start2:.2f} s, "
+          f"warm-up {warm2:.2f} s)")
+    overhead = (t_one - t_plain) / n
+    print(f"  ratio 2 / 1 workers: {t_one / t_two:.2f}x")
     print(f"  engine overhead per run (1 worker - plain loop): {1e3 * overhead:+.1f} ms "
           f"({100 * overhead / (t_plain / n):+.1f} % of a run)")
     print(f"  empty task round trip on 1 worker: {1e3 * t_empty / args.empty:.2f} ms per task ({args.empty} tasks)")
     same = all(a["metrics"] == b["metrics"] and a["status"] == b["status"]
-               for a, b in zip(plain, two["results"], strict=True))
+               for a, b in zip(plain, two_results, strict=True))
     print(f"  2-worker results equal the plain loop's: {'yes' if same else 'NO'}")
     return 0 if same else 1
 
