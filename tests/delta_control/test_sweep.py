@@ -24,7 +24,7 @@ from delta_control.sweep.point import run_point
 from delta_control.sweep.run import Progress, run_sweep
 from delta_control.sweep.table import CSV_FILE, JOURNAL_FILE, JSON_FILE
 from delta_control.sweep.tune import TuneSpec, tune
-from delta_control.sweep.variables import SweepPoint, build_spec
+from delta_control.sweep.variables import SweepPoint, build_spec, make_points
 from delta_description import load_robot
 from delta_description.errors import ParameterError
 
@@ -176,3 +176,31 @@ def test_cli_refusals_exit_2(capsys: pytest.CaptureFixture[str], tmp_path: Path)
     assert "kp: reversed range '5:1:3'" in capsys.readouterr().err
     assert main(["tune", "thesis-step10", "--controller", "pid", "--budget", "0"]) == 2
     assert "--budget must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_seeded_samples_are_reproducible_and_in_range() -> None:
+    vary = ["kp=5:50:log", "ki=0:100", "robot=thesis_delta,compact_delta"]
+    five = build_spec("thesis-step10", "pid", vary, samples=5, seed=7).point_values()
+    three = build_spec("thesis-step10", "pid", vary, samples=3, seed=7).point_values()
+    assert five[:3] == three  # sample i depends on (seed, i) only
+    assert five != build_spec("thesis-step10", "pid", vary, samples=5, seed=8).point_values()
+    for v in five:
+        assert 5.0 <= v["kp"] <= 50.0 and 0.0 <= v["ki"] <= 100.0
+        assert v["robot"] in ("thesis_delta", "compact_delta")
+    with pytest.raises(ParameterError, match=r"START:STOP\[:log\] \(with --seeds"):
+        build_spec("thesis-step10", "pid", ["kp=5:50:4"], samples=5)
+    with pytest.raises(ParameterError, match="--seeds must be >= 1"):
+        build_spec("thesis-step10", "pid", ["kp=5:50"], samples=0)
+
+
+def test_robot_axis_loads_every_robot_in_the_client() -> None:
+    from delta_control.sweep.run import load_robots
+
+    spec = build_spec("thesis-step10", "pid", ["robot=thesis_delta,compact_delta", "kp=10,20"])
+    robots = load_robots(spec)
+    points = make_points(spec, robots)
+    assert [(p.values["robot"], p.robot.name, p.gains["kp"]) for p in points] == [
+        ("thesis_delta", "thesis_delta", 10.0), ("thesis_delta", "thesis_delta", 20.0),
+        ("compact_delta", "compact_delta", 10.0), ("compact_delta", "compact_delta", 20.0)]
+    with pytest.raises(ParameterError):
+        load_robots(build_spec("thesis-step10", "pid", ["robot=no_such_robot.yaml"]))

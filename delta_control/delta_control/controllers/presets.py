@@ -6,6 +6,9 @@
   Kp 90 V/rad, Ki 35 V/(rad s), Kd 2 V s/rad, N 1000 rad/s.
 * ``thesis_table_5_6``: torque-driven PID compared with MPC on the 10 deg step (5.13):
   Kp 15 N m/rad, Ki 90 N m/(rad s), Kd 0.5 N m s/rad, N 2000 rad/s.
+
+Other gain sets (any controller's, e.g. tuned by ``delta tune``) are gain files:
+:mod:`delta_control.controllers.gain_file`.
 """
 
 from __future__ import annotations
