@@ -264,6 +264,10 @@ def generate(out_md: Path, figures: Path, short: bool = False, log: Any = print,
               "the moves, two cycles. `hold`: the 20 deg pose under gravity with a +1 N m, 0.1 s torque pulse on "
               "joint 1 (max error = the largest excursion).\n")
     md.append(_table(["scenario", "controller", "RMS error [mm]", "max error [mm]", "peak torque [N m]"], rows) + "\n")
+    from delta_control.cycle_report import run_fastest
+    from delta_control.cycle_report import section as fastest_section
+
+    md.append(fastest_section(run_fastest(short, log)))
 
     # targets
     md.append("## 6. Precision targets (issue 4)\n")

@@ -283,7 +283,8 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
                  short: bool = False, encoder_quantization: bool = True,
                  controller_options: dict[str, Any] | None = None, friction_scale: float = 1.0,
                  measurement_delay_steps: int = 0, scenario_options: dict[str, Any] | None = None,
-                 fastest: bool = False, torque_margin: float = DEFAULT_TORQUE_MARGIN) -> ScenarioResult:
+                 fastest: bool = False, torque_margin: float = DEFAULT_TORQUE_MARGIN,
+                 plan_knows_payload: bool = True) -> ScenarioResult:
     """Run scenario ``name`` with ``controller`` on ``robot`` (default: the thesis robot).
 
     Args:
@@ -296,8 +297,10 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
         measurement_delay_steps: the controller sees each reading this many periods late.
         scenario_options: keyword arguments of the scenario's builder (``conveyor``: ``speed_m_s``,
             ``items``, ``seed``, ``period_s``, ``jitter_s``, ``dwell_s``).
-        fastest: the scenario's path at its time-optimal timing (TOPP-RA through the nominal robot's
-            dynamics, the torque at ``torque_margin`` of the limit; :mod:`delta_control.cycle`),
+        fastest: the scenario's path at its time-optimal timing (TOPP-RA through the dynamics of the
+            robot with ``payload_kg``: the plan knows the load, the controller's model does not; with
+            ``plan_knows_payload=False`` the plan is made for the nominal robot too; the torque at
+            ``torque_margin`` of the limit; :mod:`delta_control.cycle`),
             evaluated over the whole motion. Cycle scenarios (``pick-place``, any ``fastest`` run)
             run ``CYCLE_TAIL_S`` past their end and report ``metrics["cycle"]``.
     """
@@ -316,7 +319,10 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
     kin = DeltaKinematics.from_robot(robot)
     setup = SCENARIOS[name].build(robot, kin, short, **(scenario_options or {}))
     if fastest:
-        setup = fastest_setup(setup, robot, kin, DeltaDynamics(robot), torque_margin)
+        # the plan knows the payload (as a robot is given its load data); the controller's model does not
+        known = payload_kg if plan_knows_payload else 0.0
+        loaded = DeltaDynamics(robot.with_payload(robot.inertia.payload_mass + known))
+        setup = fastest_setup(setup, robot, kin, loaded, torque_margin)
         controller_options = fastest_controller_options(controller, controller_options)
     is_cycle = fastest or name == "pick-place"
     plant_mode: PlantMode = setup.mode if mode is None else mode
@@ -365,7 +371,8 @@ def run_scenario(name: str, controller: str = "ctc", robot: Robot | None = None,
               "controller_options": dict(controller_options or {}), "pid_preset": (
                   ("thesis_table_5_5" if plant_mode == "motor" else setup.pid_preset) if controller == "pid" else None),
               "scenario_options": dict(scenario_options or {}), "fastest": fastest,
-              "torque_margin": torque_margin if fastest else None, "notes": setup.notes}
+              "torque_margin": torque_margin if fastest else None,
+              "plan_knows_payload": plan_knows_payload if fastest else None, "notes": setup.notes}
     return ScenarioResult(name, controller, robot.name, setup, feas, log, metrics, config)
 
 

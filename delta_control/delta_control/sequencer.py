@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -152,6 +153,9 @@ class MotionSequencer:
         self.hold_position: FloatArray = p0
         self.queue: deque[Segment] = deque()
         self.online = OnlinePlanner(robot, kinematics, dt, dynamics)
+        #: time-optimal re-timings by what they re-time (:meth:`fastest_work` fills it off the caller's thread)
+        self._fastest_cache: dict[tuple[Any, ...], Trajectory | DeltaError] = {}
+        self._fastest_dynamics: Any = None
 
     # ----- requests --------------------------------------------------------------------------
     def _check_point(self, p: Any, what: str) -> FloatArray:
@@ -180,14 +184,76 @@ class MotionSequencer:
         self.queue.append(seg)
         return seg
 
-    def _fastest(self, trajectory: Trajectory) -> Trajectory:
-        """``trajectory``'s path at its time-optimal timing (the torque at the configured margin)."""
-        if self.dynamics is None:  # the torque check is off, but the fastest timing needs the dynamics
+    @staticmethod
+    def _line_key(start: FloatArray, goal: FloatArray) -> tuple[Any, ...]:
+        return ("line", start.tobytes(), goal.tobytes())
+
+    def _motion_path(self, name: str) -> tuple[Trajectory, FloatArray]:
+        """The named motion's trajectory (circle, pick-place) and its start point."""
+        s = self.settings
+        if name == "circle":
+            circle = CircleTrajectory(s.circle_center, s.circle_radius_m, s.circle_frequency_hz, s.circle_cycles,
+                                      s.circle_ramp_s)
+            return circle, np.asarray(circle.evaluate(0.0)[0][0], dtype=np.float64)
+        if name == "pick-place":
+            return PickPlaceCycle(s.pick_position, cycles=s.pick_cycles), np.asarray(s.pick_position, dtype=np.float64)
+        raise InputError(f"unknown motion {name!r}; known: {list(MOTIONS)}")
+
+    def _time_optimal(self, trajectory: Trajectory, dynamics: Any) -> Trajectory:
+        return time_optimal(trajectory, self.robot, self.kin, dynamics,
+                            TimeOptimalSettings(torque_margin=self.settings.fastest_torque_margin))
+
+    def _fastest(self, trajectory: Trajectory, key: tuple[Any, ...]) -> Trajectory:
+        """``trajectory``'s path at its time-optimal timing (the torque at the configured margin),
+        from the cache when :meth:`fastest_work` computed it already (a refusal is re-raised)."""
+        cached = self._fastest_cache.get(key)
+        if isinstance(cached, DeltaError):
+            raise type(cached)(str(cached))
+        if cached is not None:
+            return cached
+        if self._fastest_dynamics is None:  # its own: the torque check may be off (dynamics None)
             from delta_sim.dynamics import DeltaDynamics
 
-            self.dynamics = DeltaDynamics(self.robot)
-        return time_optimal(trajectory, self.robot, self.kin, self.dynamics,
-                            TimeOptimalSettings(torque_margin=self.settings.fastest_torque_margin))
+            self._fastest_dynamics = DeltaDynamics(self.robot)
+        return self._time_optimal(trajectory, self._fastest_dynamics)
+
+    def fastest_work(self, goal: Any = None, motion: str | None = None) -> Callable[[], None] | None:
+        """The heavy part of a ``fastest`` request (a goal, or a named motion and its approach from
+        where the queue ends now), as a function that may run on another thread: it computes the
+        time-optimal re-timings (with a ``DeltaDynamics`` of its own) into the cache, from which
+        :meth:`submit_goal` / :meth:`submit_motion` then take them. ``None``: nothing to compute.
+        Pure computation: the queue is not touched, refusals are stored and raised by the submit.
+        """
+        jobs: list[tuple[tuple[Any, ...], Trajectory]] = []
+        tail = self.tail_position
+        try:
+            if motion is not None and motion != "home":
+                trajectory, start = self._motion_path(motion)
+                jobs.append((("motion", motion), trajectory))
+            else:
+                start = np.asarray(self.settings.home_position if motion == "home" else goal, dtype=np.float64)
+            if start.shape == (3,) and np.isfinite(start).all() and float(np.linalg.norm(start - tail)) >= 1e-9:
+                jobs.insert(0, (self._line_key(tail, start), LinearMove(tail, start, 1.0)))
+        except DeltaError:
+            return None  # a bad request: the submit refuses it
+        jobs = [(k, t) for k, t in jobs if k not in self._fastest_cache]
+        if not jobs:
+            return None
+        while len(self._fastest_cache) > 32:  # the oldest entries go (the executor's thread only)
+            self._fastest_cache.pop(next(iter(self._fastest_cache)))
+        from delta_sim.dynamics import DeltaDynamics
+
+        dynamics = DeltaDynamics(self.robot)  # not shared: a DeltaDynamics is not thread-safe
+
+        def work() -> None:
+            for key, trajectory in jobs:
+                try:
+                    result: Trajectory | DeltaError = self._time_optimal(trajectory, dynamics)
+                except DeltaError as exc:
+                    result = exc
+                self._fastest_cache[key] = result
+
+        return work
 
     def _timed_line(self, name: str, start: FloatArray, goal: FloatArray, duration_s: float | None
                     ) -> LinearMove | None:
@@ -213,7 +279,8 @@ class MotionSequencer:
                 raise InputError(f"duration of '{name}' must be a number of seconds or 'fastest', got {duration_s!r}")
             if float(np.linalg.norm(goal - start)) < 1e-9:
                 return None
-            return self._enqueue(name, self._fastest(LinearMove(start, goal, 1.0)), k_now)
+            return self._enqueue(name, self._fastest(LinearMove(start, goal, 1.0), self._line_key(start, goal)),
+                                 k_now)
         line = self._timed_line(name, start, goal, duration_s)
         if line is None:
             return None
@@ -263,15 +330,8 @@ class MotionSequencer:
             seg = self._plan_line("home", self._check_point(s.home_position, "home position"),
                                   "fastest" if fastest else None, k_now)
             return "home: already there" if seg is None else f"home in {(len(seg.samples) - 1) * self.dt:.3f} s"
-        if name == "circle":
-            circle = CircleTrajectory(s.circle_center, s.circle_radius_m, s.circle_frequency_hz, s.circle_cycles,
-                                      s.circle_ramp_s)
-            start = circle.evaluate(0.0)[0][0]
-            return self._approach_then(name, start, circle, k_now, fastest)
-        if name == "pick-place":
-            cycle = PickPlaceCycle(s.pick_position, cycles=s.pick_cycles)
-            return self._approach_then(name, np.asarray(s.pick_position, dtype=np.float64), cycle, k_now, fastest)
-        raise InputError(f"unknown motion {name!r}; known: {list(MOTIONS)}")
+        trajectory, start = self._motion_path(name)
+        return self._approach_then(name, start, trajectory, k_now, fastest)
 
     def _approach_then(self, name: str, start: FloatArray, trajectory: Trajectory, k_now: int,
                        fastest: bool = False) -> str:
@@ -279,7 +339,7 @@ class MotionSequencer:
         try:
             approach = self._plan_line(f"{name} approach", self._check_point(start, f"{name} start"),
                                        "fastest" if fastest else None, k_now)
-            seg = self._enqueue(name, self._fastest(trajectory) if fastest else trajectory, k_now)
+            seg = self._enqueue(name, self._fastest(trajectory, ("motion", name)) if fastest else trajectory, k_now)
         except DeltaError:
             self.queue = saved  # all or nothing
             raise

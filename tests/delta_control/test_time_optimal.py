@@ -15,6 +15,7 @@ the corners (each grid interval touches the bound at one of its ends, the middle
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -53,8 +54,10 @@ def _pick(kin: DeltaKinematics) -> np.ndarray:
 
 
 def _verify(traj: TimeOptimalTrajectory, robot: Robot, kin: DeltaKinematics, dyn: DeltaDynamics,
-            margin: float) -> dict[str, float]:
-    """Independent check of a re-timed trajectory; returns the peaks relative to their bounds."""
+            margin: float, optimal: bool = False) -> dict[str, float]:
+    """Independent check of a re-timed trajectory; returns the peaks relative to their bounds.
+    ``optimal``: also check that a constraint is active along it (the raw TOPP-RA profile; the
+    smoothed one ramps between arcs over 10 ms)."""
     lim, fr = robot.limits, robot.friction
     t = np.arange(0.0, traj.duration, FINE_DT)
     s = sample_trajectory(traj, kin, t)
@@ -71,6 +74,10 @@ def _verify(traj: TimeOptimalTrajectory, robot: Robot, kin: DeltaKinematics, dyn
     # between the planner's 0.25 ms check points the torque may rise by a second-order sliver
     for name, u in (("torque", u_tau), ("speed", u_w), ("acceleration", u_a), ("tool speed", u_v)):
         assert float(np.max(u)) <= 1.0 + 1e-3, f"{name} at {100 * float(np.max(u)):.3f} % of its bound"
+    peaks = {"torque": float(np.max(u_tau)), "speed": float(np.max(u_w)), "acceleration": float(np.max(u_a)),
+             "tool_speed": float(np.max(u_v))}
+    if not optimal:
+        return peaks
     utilization = np.max(np.stack([u_tau, u_w, u_a, u_v]), axis=0)
     moving = np.zeros(t.size, dtype=bool)
     for a, b in traj.moves:
@@ -83,8 +90,7 @@ def _verify(traj: TimeOptimalTrajectory, robot: Robot, kin: DeltaKinematics, dyn
     longest_s = max(runs, default=0) * FINE_DT
     assert longest_s <= 3e-3, f"no constraint active for {longest_s * 1e3:.1f} ms: not time-optimal"
     assert float(np.mean(utilization[moving] < TIGHT)) <= 0.08
-    return {"torque": float(np.max(u_tau)), "speed": float(np.max(u_w)), "acceleration": float(np.max(u_a)),
-            "tool_speed": float(np.max(u_v))}
+    return peaks
 
 
 @pytest.mark.parametrize("name", ["thesis_delta", "compact_delta"])
@@ -92,9 +98,13 @@ def test_fastest_pick_place_keeps_every_limit_and_is_bang_bang(name: str) -> Non
     robot = load_robot(name)
     kin, dyn = DeltaKinematics.from_robot(robot), DeltaDynamics(robot)
     cycle = PickPlaceCycle(_pick(kin), cycles=1, dwell_s=0.1)
-    fast = time_optimal(cycle, robot, kin, dyn)
-    peaks = _verify(fast, robot, kin, dyn, 0.85)
+    raw = time_optimal(cycle, robot, kin, dyn, TimeOptimalSettings(smoothing_s=0.0))
+    peaks = _verify(raw, robot, kin, dyn, 0.85, optimal=True)
     assert max(peaks.values()) >= 0.99  # the binding limit is reached, not approached from afar
+    fast = time_optimal(cycle, robot, kin, dyn)  # smoothed over 10 ms: 10 ms longer per leg, and more
+    peaks = _verify(fast, robot, kin, dyn, 0.85)
+    assert max(peaks.values()) >= 0.99
+    assert raw.motion_s + 0.02 <= fast.motion_s <= raw.motion_s + 0.06
     # the same path: up 25 mm, across 305 mm, down, and back; the 0.1 s dwell kept
     assert len(fast.moves) == 2 and len(fast.rests) == 1
     start, end, where = fast.rests[0]
@@ -143,9 +153,10 @@ def test_straight_line_speed_limited_time_is_the_trapezoid_bound(thesis_robot: R
 
 def test_margin_trades_time(thesis_robot: Robot) -> None:
     kin, dyn = DeltaKinematics.from_robot(thesis_robot), DeltaDynamics(thesis_robot)
-    cycle = PickPlaceCycle(_pick(kin), cycles=1)
-    slow = time_optimal(cycle, thesis_robot, kin, dyn, TimeOptimalSettings(torque_margin=0.7))
-    fast = time_optimal(cycle, thesis_robot, kin, dyn, TimeOptimalSettings(torque_margin=0.95))
+    p0 = _pick(kin)
+    line = LinearMove(p0, p0 + np.array([0.305, 0.0, 0.0]), 1.0)  # the across move, torque-bound
+    slow = time_optimal(line, thesis_robot, kin, dyn, TimeOptimalSettings(torque_margin=0.7))
+    fast = time_optimal(line, thesis_robot, kin, dyn, TimeOptimalSettings(torque_margin=0.95))
     assert fast.motion_s < slow.motion_s
 
 
@@ -199,9 +210,23 @@ def test_sequencer_fastest_goal_and_pick_place(thesis_robot: Robot) -> None:
     seq2, _ = _sequencer(thesis_robot)
     seq2.submit_goal([0.05, 0.05, -0.7], 0)  # automatic timing: half the tool speed limit
     assert len(timed.samples) < len(seq2.queue[-1].samples)
+    # as the trajectory node does it: the re-timing on another thread, then the submit takes it
+    work = seq.fastest_work(motion="pick-place")
+    assert work is not None
+    thread = threading.Thread(target=work)
+    thread.start()
+    thread.join()
+    assert seq.fastest_work(motion="pick-place") is None  # approach and cycle are in the cache
     seq.submit_motion("pick-place", 0, fastest=True)
     assert [s.name for s in seq.queue] == ["target", "pick-place approach", "pick-place"]
     assert len(seq.queue[-1].samples) * 1e-3 < 1.3  # 2 legs + dwell; 1.9 s at the fixed timing
+    # a refusal computed off the thread is raised by the submit, the queue unchanged
+    work = seq.fastest_work(goal=[0.3, 0.0, -0.45])  # shoulder_1 beyond joint_min_rad
+    assert work is not None
+    work()
+    with pytest.raises(LimitError, match="joint limit exceeded: shoulder_1"):
+        seq.submit_goal([0.3, 0.0, -0.45], 0, duration_s="fastest")
+    assert [s.name for s in seq.queue] == ["target", "pick-place approach", "pick-place"]
 
 
 def test_sequencer_refuses_bad_fastest_requests_and_keeps_its_course(thesis_robot: Robot) -> None:

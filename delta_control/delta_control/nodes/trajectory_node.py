@@ -28,6 +28,10 @@ a NaN/inf, unreachable or infeasible one is rejected, logged and reported on
 ``/delta/motion_status``; the robot keeps holding or finishing what it does. Accepted motions are
 queued and run one after the other.
 
+A ``fastest`` request is re-timed (TOPP-RA) on a planning thread, so the node keeps streaming
+while it plans (about a second of CPU for the pick-and-place cycle); requests that arrive
+meanwhile wait behind it in order, a ``stop`` or a preempting goal drops them (refused, with why).
+
 Motions are refused while the control loop does not run (:class:`delta_control.loop_monitor.LoopMonitor`:
 lockstep: ``/clock`` has not advanced for a second; realtime: the plant node's ``/diagnostics``
 say it holds, is not active, or have stopped), with the reason; when the loop stops or starts
@@ -56,6 +60,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -192,6 +198,13 @@ class TrajectoryNode(Node):
             self.create_timer(self.dt * self.chunk, self._on_timer)
         self.create_timer(0.1, self._report_idle)
         self.create_timer(0.1, self._watch_loop)
+        # 'fastest' requests are re-timed (TOPP-RA, ~1 s of CPU for the pick-and-place cycle) on a
+        # thread of their own, so this node keeps streaming set-points meanwhile (in lockstep a
+        # silent node would leave the controller holding while simulated time runs on); requests
+        # that come while one is planned wait behind it, in order
+        self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fastest")
+        self._waiting: deque[tuple[Future[None] | None, str, Any]] = deque()
+        self.create_timer(0.02, self._planned)
         self.was_idle = True
         self._status("idle")
         mode = f"scenario {p['scenario']}" if p["scenario"] else "serving goals"
@@ -215,7 +228,35 @@ class TrajectoryNode(Node):
     def _status(self, text: str) -> None:
         self.pub_status.publish(String(data=text))
 
-    def _submit(self, what: str, fn: Any) -> None:
+    def _submit_fastest(self, what: str, fn: Any, work: Any) -> None:
+        """A 'fastest' request: ``work`` (:meth:`MotionSequencer.fastest_work`) runs on the planning
+        thread, then :meth:`_submit` queues the motion from the planned result."""
+        if self.sequencer is None or work is None:
+            self._submit(what, fn)
+            return
+        self._waiting.append((self._planner.submit(work), what, fn))
+
+    def _planned(self) -> None:
+        """Submit the waiting requests whose planning is done, in order."""
+        while self._waiting:
+            future, what, fn = self._waiting[0]
+            if future is not None and not future.done():
+                return
+            self._waiting.popleft()
+            self._submit(what, fn, in_order=True)
+
+    def _drop_waiting(self, why: str) -> None:
+        while self._waiting:
+            future, what, _ = self._waiting.popleft()
+            if future is not None:
+                future.cancel()
+            self.requests += 1
+            self._reject(self.requests, what, why)
+
+    def _submit(self, what: str, fn: Any, in_order: bool = False) -> None:
+        if self._waiting and not in_order:  # behind a request still being planned
+            self._waiting.append((None, what, fn))
+            return
         self.requests += 1
         n = self.requests
         if self.sequencer is None:
@@ -258,7 +299,9 @@ class TrajectoryNode(Node):
                          f"known: ['{FASTEST}']")
             return
         if FASTEST in options:
-            self._submit(f"target {goal.tolist()} fastest", lambda s, k: s.submit_goal(goal, k, duration_s=FASTEST))
+            work = None if self.sequencer is None else self.sequencer.fastest_work(goal=goal)
+            self._submit_fastest(f"target {goal.tolist()} fastest",
+                                 lambda s, k: s.submit_goal(goal, k, duration_s=FASTEST), work)
             return
         self._submit(f"target {goal.tolist()} in {duration:g} s",
                      lambda s, k: s.submit_goal(goal, k, duration_s=duration if duration > 0 else None))
@@ -271,6 +314,7 @@ class TrajectoryNode(Node):
             self._reject(self.requests, "preempting target", str(exc))
             return
         goal, duration = p[0], offsets[0] * 1e-9
+        self._drop_waiting("replaced by a preempting target before it was planned")
         self._submit(f"target {goal.tolist()} now",
                      lambda s, k: s.submit_goal(goal, k, duration_s=duration if duration > 0 else None, preempt=True))
 
@@ -284,6 +328,7 @@ class TrajectoryNode(Node):
                          f"a motion takes at most the option '{FASTEST}' ('pick-place {FASTEST}'), and 'stop' none")
             return
         if name == "stop":  # the fastest jerk-limited stop (even while the loop is stalled: it only slows)
+            self._drop_waiting("stopped before it was planned")
             self.requests += 1
             n = self.requests
             if self.sequencer is None:
@@ -302,8 +347,12 @@ class TrajectoryNode(Node):
             self.requests += 1
             self._reject(self.requests, f"motion {name!r}", f"unknown motion; known: {[*MOTIONS, 'stop']}")
             return
-        self._submit(f"motion {name}{' ' + FASTEST if fastest else ''}",
-                     lambda s, k: s.submit_motion(name, k, fastest=fastest))
+        what = f"motion {name}{' ' + FASTEST if fastest else ''}"
+        if fastest:
+            work = None if self.sequencer is None else self.sequencer.fastest_work(motion=name)
+            self._submit_fastest(what, lambda s, k: s.submit_motion(name, k, fastest=True), work)
+            return
+        self._submit(what, lambda s, k: s.submit_motion(name, k))
 
     # ----- conveyor ------------------------------------------------------------------------------
     def _on_belt(self, msg: Vector3Stamped) -> None:

@@ -20,22 +20,25 @@ kept and its *timing* replaced by the fastest one the robot allows:
 
    * joint speed ``|q_s sd| <= joint_speed_max``, tool speed ``|x_s| sd <= cartesian_speed_max``;
    * joint acceleration ``|q_s sdd + q_ss sd^2| <= joint_acceleration_max``;
-   * joint torque through the rigid inverse dynamics (``delta_sim.DeltaDynamics`` of the
-     nominal robot, the model the feasibility check uses):
+   * joint torque through the rigid inverse dynamics (the ``dynamics`` given: by default
+     ``delta_sim.DeltaDynamics`` of the nominal robot, the model the feasibility check uses;
+     pass the one of the robot with its payload when the plan should know the load):
      ``tau = M q_s sdd + (M q_ss + c(q, q_s)) sd^2 + G(q)``,
      ``|tau| <= torque_margin * torque_limit - f_max``, with ``f_max`` the most the joint
      friction of ``robot.friction`` can take at the speed limit (viscous + Coulomb).
 
 4. **The profile** between grid points has constant ``sdd`` (``sd^2`` linear in ``s``), which
    is what the interpolation discretization assumes, so ``s(t)`` is piecewise quadratic and
-   evaluated exactly at any time.
+   evaluated exactly at any time; then it is smoothed by a moving average over ``smoothing_s``
+   (:class:`PathProfile`: continuous acceleration, ``smoothing_s`` longer per piece).
 5. **Checked on the result.** The re-timed trajectory is sampled on the check grid (period
-   ``check_dt``, finer than the control period) and every limit evaluated there: speed,
-   acceleration, tool speed and ``|tau| + f_max <= torque_margin * torque_limit``. TOPP-RA only
-   sees the grid points, and between them the path's curvature (and so the torque) keeps
-   changing: if any limit is exceeded, the bound of that limit is lowered by the ratio of the
-   excess and the path solved again (at most ``max_resolves`` times; the tests check the result
-   independently on a still finer grid).
+   ``check_dt``, 0.25 ms, a quarter of the control period) and every limit evaluated there:
+   speed, acceleration, tool speed and ``|tau| + f_max <= torque_margin * torque_limit``.
+   TOPP-RA only sees the grid points (between them the path's curvature, and so the torque,
+   keeps changing), and the smoothing mixes neighbouring arcs: where a limit is exceeded, its
+   bound is lowered at the grid points within reach of the offending samples by the ratio of
+   the excess (the bounds are per grid point) and the path solved again, at most
+   ``max_resolves`` times. The tests check the result independently on a 0.1 ms grid.
 
 A path that no time scaling makes feasible is refused before any of this with the existing
 errors, naming the limit, the point and by how much: a point outside the workspace
@@ -44,13 +47,17 @@ errors, naming the limit, the point and by how much: a point outside the workspa
 (:class:`~delta_description.errors.SingularityError`), or where standing still already needs
 more than the planning torque (:class:`~delta_description.errors.LimitError`).
 
-The default torque margin, 0.85 of the limit, is what the feedback needs under model error:
-with the controller's masses 20 % off and an unmodelled 0.5 kg payload the rigid torque of the
-fastest pick-and-place differs from the plan by up to ~12-14 % of the limit on ``thesis_delta``
-(``delta run pick-place --fastest --payload 0.5 --model-error 0.2``), so a plan at 85 % leaves
-the computed-torque and MPC loops the authority to correct it without saturating for long;
-with an exact model (no payload) 0.95 tracks as well (docs/thesis_reproduction.md, section 5,
-has the margin sweep).
+The default torque margin, 0.85 of the limit, leaves the feedback its authority: on the
+fastest pick-and-place of ``thesis_delta`` the computed-torque and MPC loops add at most ~0.2 N m
+(4 % of the 5 N m) to the plan's torque on the robot as modelled, and ~0.8 N m (16 %) with the
+controller's masses 20 % heavy and an unmodelled 0.5 kg payload (the plan knowing the payload);
+0.85 leaves 0.75 N m. Measured by ``delta report`` (docs/thesis_reproduction.md, section 5, the
+fastest cycle, with the margin sweep under model error).
+
+The profile is smoothed (``smoothing_s``, 10 ms) because the closed loop samples it at 1 kHz:
+TOPP-RA's acceleration steps, and its chattering along the velocity limit curve, left
+0.023-0.032 mm at the dwell starts with computed torque (0.006-0.016 mm smoothed); it costs
+10 ms per moving piece.
 """
 
 from __future__ import annotations
@@ -339,7 +346,9 @@ class TimeOptimalTrajectory(Trajectory):
                              else np.asarray(last.path.evaluate(last.path.length)[0][0], dtype=np.float64))
         self.source_duration_s = source_duration_s
         self.motion_s = float(sum(p.duration for p in pieces if p.path is not None))
-        self.topp_s = float(sum(p.profile.raw_duration for p in pieces if p.profile is not None))
+        #: the raw TOPP-RA time of each moving piece, s
+        self.topp_moves = [p.profile.raw_duration for p in pieces if p.profile is not None]
+        self.topp_s = float(sum(self.topp_moves))
         self.rest_s = float(sum(p.duration for p in pieces if p.path is None))
         self.torque_margin = torque_margin
         self.resolves = resolves
