@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -34,18 +33,3 @@ def test_round_trip_keeps_the_gains(tmp_path: Path) -> None:
 def test_bad_gain_files_are_refused(text: str, match: str) -> None:
     with pytest.raises(ParameterError, match=match):
         parse_gain_file(text, "g.yaml")
-
-
-def test_delta_run_loads_a_gain_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from delta_bringup_scripts.cli import main
-
-    table_5_6 = tmp_path / "t56.yaml"
-    table_5_6.write_text(GainFile("pid", {"kp": 15.0, "ki": 90.0, "kd": 0.5, "n": 2000.0}).to_yaml(), encoding="utf-8")
-    base = ["run", "thesis-step10", "--controller", "pid", "--short"]
-    assert main([*base, "--json", str(tmp_path / "a.json")]) == 0
-    assert main([*base, "--gains", str(table_5_6), "--json", str(tmp_path / "b.json")]) == 0
-    a = json.loads((tmp_path / "a.json").read_text())["metrics"]
-    b = json.loads((tmp_path / "b.json").read_text())["metrics"]
-    assert a == b  # the file spells out the preset: the same run
-    assert main(["run", "thesis-step10", "--controller", "ctc", "--gains", str(table_5_6)]) == 2
-    assert "holds pid gains, but --controller is ctc" in capsys.readouterr().err

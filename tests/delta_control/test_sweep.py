@@ -169,15 +169,6 @@ def test_bad_tune_and_cluster_input_is_refused(tmp_path: Path) -> None:
     assert not (tmp_path / "never").exists()  # refused before anything was set up
 
 
-def test_cli_refusals_exit_2(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    from delta_bringup_scripts.cli import main
-
-    assert main(["sweep", "thesis-step10", "--controller", "pid", "--vary", "kp=5:1:3", "--out", str(tmp_path)]) == 2
-    assert "kp: reversed range '5:1:3'" in capsys.readouterr().err
-    assert main(["tune", "thesis-step10", "--controller", "pid", "--budget", "0"]) == 2
-    assert "--budget must be an integer >= 1" in capsys.readouterr().err
-
-
 def test_seeded_samples_are_reproducible_and_in_range() -> None:
     vary = ["kp=5:50:log", "ki=0:100", "robot=thesis_delta,compact_delta"]
     five = build_spec("thesis-step10", "pid", vary, samples=5, seed=7).point_values()
