@@ -10,8 +10,6 @@ from typing import Any, TextIO
 
 HELP = "run a scenario over a grid (or random samples) of plant, loop and gain values on Dask; CSV/JSON table, plots"
 
-_SCENARIOS = ("thesis-step20", "thesis-motor-pulse", "thesis-circle", "thesis-step10", "pick-place", "hold")
-
 EPILOG = """variables: payload_kg, model_error, friction_scale, encoder_counts, rate_hz, delay_s, robot, and the
 controller's gains (pid: kp ki kd n; pdg: kp kd n; ctc: kp kd ki observer_bandwidth_rad_s; mpc: weight_position
 weight_velocity weight_input horizon stride observer_bandwidth_rad_s). Ranges: START:STOP:COUNT[:log] or
@@ -31,8 +29,8 @@ def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = EPILOG
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    parser.add_argument("scenario", nargs="?", choices=_SCENARIOS, default=None,
-                        help="scenario name (optional with --resume)")
+    parser.add_argument("scenario", nargs="?", default=None,
+                        help="scenario name, as for delta run (optional with --resume; checked before anything runs)")
     parser.add_argument("--controller", choices=("pid", "pdg", "ctc", "mpc"), default="ctc",
                         help="controller (default ctc)")
     parser.add_argument("--vary", action="append", default=[], metavar="NAME=RANGE",

@@ -14,11 +14,9 @@ from delta_bringup_scripts.commands.sweep import add_cluster_arguments, cluster_
 
 HELP = "tune a controller's gains on a scenario (scipy differential evolution, runs on Dask); prints a gain file"
 
-_SCENARIOS = ("thesis-step20", "thesis-motor-pulse", "thesis-circle", "thesis-step10", "pick-place", "hold")
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", choices=_SCENARIOS, help="scenario name")
+    parser.add_argument("scenario", help="scenario name, as for delta run (checked before anything runs)")
     parser.add_argument("--controller", choices=("pid", "pdg", "ctc", "mpc"), required=True, help="controller")
     parser.add_argument("--cost", choices=("rms", "max", "itae", "settling"), default="rms",
                         help="what to minimise (default rms; settling: set-point scenarios only)")
