@@ -51,7 +51,25 @@ def run_fastest(short: bool = False, log: Any = print) -> dict[str, Any]:
                 if runs[("ctc", "known", m)].metrics["rms_error_m"] <= MODEL_ERROR_TARGET_M]
     chosen = max(known_ok) if known_ok else min(MARGINS_KNOWN)
     run(("mpc", "known", chosen), torque_margin=chosen, **error)
-    return {"runs": runs, "short": short, "chosen": chosen, "feedback": feedback}
+    return {"runs": runs, "short": short, "chosen": chosen, "feedback": feedback,
+            "holding": holding_torques(runs[("ctc", "known", MARGINS_KNOWN[0])], 0.5)}
+
+
+def holding_torques(result: ScenarioResult, payload_kg: float) -> dict[str, float]:
+    """The largest torque that holds the robot still anywhere on the run's path, N m, without and
+    with ``payload_kg``; the friction allowance of the plan; the torque limit."""
+    import numpy as np
+
+    from delta_description import load_robot
+    from delta_sim.dynamics import DeltaDynamics
+
+    robot = load_robot(result.robot)
+    q = result.log.reference.joint_position[::10]
+    lim, fr = robot.limits, robot.friction
+    return {"nominal": float(np.max(np.abs(DeltaDynamics(robot).gravity_torque(q)))),
+            "payload": float(np.max(np.abs(DeltaDynamics(robot.with_payload(payload_kg)).gravity_torque(q)))),
+            "friction": fr.viscous_nm_s_per_rad * lim.joint_speed_max_rad_s + fr.coulomb_nm,
+            "limit": lim.torque_limit_nm}
 
 
 def feedback_torque(result: ScenarioResult, plan_payload_kg: float) -> float:
@@ -124,10 +142,13 @@ def section(data: dict[str, Any]) -> str:
                      "RMS <= 0.1 mm, <= 0.02 mm at dwell start, no clipping, <= 1.05 x", "yes" if ok else "NO"])
     md.append(_table(["target", "measured", "required", "met"], rows) + "\n")
     fb = data["feedback"]
+    hold = data["holding"]
+    floor_nom = (hold["nominal"] + hold["friction"]) / hold["limit"]
+    floor_pay = (hold["payload"] + hold["friction"]) / hold["limit"]
     md.append("**With model error** (`--payload 0.5 --model-error 0.2`: 0.5 kg on the plant that the controller's "
-              "model does not have, its masses 20 % heavy; one cycle). The payload is 4.5 times the platform's mass "
-              "and raises the torque that merely holds the place point from 3.21 to 4.23 N m, so what matters is what "
-              "the plan knows:\n")
+              "model does not have, its masses 20 % heavy; one cycle). The payload raises the torque that merely "
+              f"holds the robot at the place point from {hold['nominal']:.3g} to {hold['payload']:.3g} N m (of "
+              f"{hold['limit']:g}), so what matters is what the plan knows:\n")
     rows = []
     for kind, margins in (("known", MARGINS_KNOWN), ("nominal", MARGINS_NOMINAL)):
         for margin in margins:
@@ -155,15 +176,17 @@ def section(data: dict[str, Any]) -> str:
     worst_known = min(MARGINS_NOMINAL)
     md.append(f"* Plan told the payload (as a robot is given its load data): {verdict}; RMS at "
               + ", ".join(f"{mg:g}: {_f(e, 1e3)} mm" for mg, e in known.items())
-              + ". Below ~0.858 the plan refuses the path: holding the place point alone needs 4.23 N m, more than "
-              "the margin leaves. The price is time: near the place point the bound barely exceeds the holding "
-              "torque, so the legs crawl there (the cycle is slower than at the fixed timing).\n"
+              + f". Below {floor_pay:.3f} the plan refuses the path: holding the place point alone needs "
+              f"{hold['payload']:.3g} N m, more than the margin leaves after the friction. The price is time: "
+              "near the place point the bound barely exceeds the holding torque, so the legs crawl there (the "
+              "cycle is slower than at the fixed timing).\n"
               "* Plan made for the nominal robot (the payload unknown to it too): the real torque exceeds the plan by "
-              "the payload's share (~30 %), the loop saturates; RMS at "
+              f"the payload's share (~{100 * (hold['payload'] / hold['nominal'] - 1):.0f} % at rest), the loop "
+              "saturates; RMS at "
               + ", ".join(f"{mg:g}: {_f(e, 1e3)} mm" for mg, e in nominal.items())
-              + f". The lowest margin tried, {worst_known:g}, just above the 0.654 below which the nominal robot's own "
-              "holding torque (3.21 N m) no longer fits, comes closest: a plan that does not know the load cannot be "
-              "made safe by the margin alone.\n")
+              + f". The lowest margin tried, {worst_known:g}, just above the {floor_nom:.3f} below which the nominal "
+              f"robot's own holding torque ({hold['nominal']:.3g} N m) no longer fits, comes closest: a plan that does "
+              "not know the load cannot be made safe by the margin alone.\n")
     fb_nom = max(fb[("ctc", "fastest")], fb[("mpc", "fastest")])
     md.append(f"* Why 0.85 by default: on the robot as modelled the feedback adds at most {_f(fb[('ctc', 'fastest')])} "
               f"N m (computed torque) and {_f(fb[('mpc', 'fastest')])} N m (MPC) to the plan's torque, "
@@ -171,8 +194,7 @@ def section(data: dict[str, Any]) -> str:
               "times that, and about what the 20 %-heavy model with the unmodelled payload needed at 0.87 "
               f"({_f(fb[('ctc', 'known', MARGINS_KNOWN[0])])} N m, no clipping); it needed "
               + ", ".join(f"{_f(fb[('ctc', 'known', mg)])} N m at {mg:g}" for mg in MARGINS_KNOWN[1:])
-              + ", and clipped. A plan at 0.95 suits an accurately known robot; 0.85 leaves room for a 20 % "
-              "model error.\n")
+              + ", and clipped.\n")
     md.append(END)
     return "\n".join(md) + "\n"
 

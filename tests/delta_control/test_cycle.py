@@ -58,3 +58,13 @@ def test_fastest_refusals() -> None:
     assert fastest_controller_options("mpc", {"horizon": 30}) == {"horizon": 30, "stride": 1}
     assert fastest_controller_options("mpc", {"stride": 3}) == {"stride": 3}
     assert fastest_controller_options("ctc", None) == {}
+
+
+def test_report_section_is_inserted_then_swapped_in_place() -> None:
+    from delta_control.cycle_report import BEGIN, END, replace_section
+
+    doc = "# report\n\n## 5. Pick-and-place\n\n| table |\n\n## 6. Targets\n\nmore\n"
+    first = replace_section(doc, f"{BEGIN}\nold numbers\n{END}\n")
+    assert first.index("| table |") < first.index("old numbers") < first.index("## 6. Targets")
+    second = replace_section(first, f"{BEGIN}\nnew numbers\n{END}\n")
+    assert second == first.replace("old numbers", "new numbers")
