@@ -5,7 +5,8 @@ The path is the suite's :class:`~delta_control.trajectory.cartesian.PickPlaceCyc
 there-and-back cycle without dwell, from the scenario's pick point (152.5 mm to the -x side of
 the 20 deg pose). It is re-timed by :func:`~delta_control.trajectory.time_optimal.time_optimal`
 with the payload *known* to the plan (the dynamics of ``robot.with_payload(kg)``), at the torque
-margin given (default 0.85). Printed per robot and payload:
+margin given (default 0.85; a payload whose holding torque alone exceeds that margin is refused,
+and the row re-planned at 0.95 and marked). Printed per robot and payload:
 
 * TOPP-RA time: the two legs as TOPP-RA times them (the raw bang-bang profile), s;
 * cycle: the executed reference, i.e. with the 10 ms smoothing of each leg, s, and picks/min
@@ -29,6 +30,10 @@ from dataclasses import replace
 
 import numpy as np
 
+#: When a payload makes the path infeasible at the margin asked for (holding it alone needs more),
+#: the row is re-planned at this margin and marked.
+FALLBACK_MARGIN = 0.95
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="delta bench motion", description=__doc__,
@@ -43,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     from delta_control.trajectory.feasibility import inverse_dynamics_batch
     from delta_control.trajectory.time_optimal import TimeOptimalSettings, time_optimal
     from delta_description import load_robot
+    from delta_description.errors import DeltaError
     from delta_kinematics import DeltaKinematics
     from delta_sim.dynamics import DeltaDynamics
 
@@ -63,15 +69,27 @@ def main(argv: list[str] | None = None) -> int:
         for kg in (float(v) for v in args.payloads.split(",")):
             robot = base.with_payload(base.inertia.payload_mass + kg)
             dyn = DeltaDynamics(robot)
-            t1 = time.perf_counter()
-            fast = time_optimal(cycle, robot, kin, dyn, TimeOptimalSettings(torque_margin=args.torque_margin))
+            margin = args.torque_margin
+            while True:
+                t1 = time.perf_counter()
+                try:
+                    fast = time_optimal(cycle, robot, kin, dyn, TimeOptimalSettings(torque_margin=margin))
+                    break
+                except DeltaError as exc:
+                    print(f"{robot.name:<14} {kg:>7.2f} refused at margin {margin:g}: {exc}")
+                    if margin >= FALLBACK_MARGIN:
+                        fast = None
+                        break
+                    margin = FALLBACK_MARGIN
+            if fast is None:
+                continue
             plan_s = time.perf_counter() - t1
             legs = fast.topp_moves
             s = sample_trajectory(fast, kin, np.arange(0.0, fast.duration, 2.5e-4))
             lim, fr = robot.limits, robot.friction
             tau = np.abs(inverse_dynamics_batch(dyn, s.joint_position, s.joint_velocity, s.joint_acceleration))
             f_max = fr.viscous_nm_s_per_rad * lim.joint_speed_max_rad_s + fr.coulomb_nm
-            use = {"torque": (float(tau.max()) + f_max) / (args.torque_margin * lim.torque_limit_nm),
+            use = {"torque": (float(tau.max()) + f_max) / (margin * lim.torque_limit_nm),
                    "joint speed": float(np.abs(s.joint_velocity).max()) / lim.joint_speed_max_rad_s,
                    "joint accel": float(np.abs(s.joint_acceleration).max()) / lim.joint_acceleration_max_rad_s2,
                    "tool speed": float(np.linalg.norm(s.cartesian_velocity, axis=1).max())
@@ -80,9 +98,10 @@ def main(argv: list[str] | None = None) -> int:
             loose = replace(robot, limits=replace(lim, cartesian_speed_max_m_s=1e3,
                                                   joint_acceleration_max_rad_s2=1e6))
             only = time_optimal(cycle, loose, kin, dyn, TimeOptimalSettings(torque_margin=1.0, smoothing_s=0.0))
+            note = "" if margin == args.torque_margin else f"  (at margin {margin:g})"
             print(f"{robot.name:<14} {kg:>7.2f} {' + '.join(f'{v:.3f}' for v in legs):>17} {sum(legs):>8.3f} "
                   f"{fast.duration:>7.3f} {60.0 / fast.duration:>9.1f} {plan_s:>8.2f} {binding:<34} "
-                  f"{only.topp_s:>17.3f}")
+                  f"{only.topp_s:>17.3f}{note}")
     return 0
 
 
