@@ -72,7 +72,7 @@ import numpy as np
 from delta_control.trajectory.base import Space, Trajectory, TrajectorySamples, sample_trajectory
 from delta_control.trajectory.feasibility import check_trajectory, inverse_dynamics_batch
 from delta_description import JOINT_NAMES, Robot
-from delta_description.errors import InputError, LimitError, ParameterError
+from delta_description.errors import InputError, LimitError, ParameterError, SingularityError, UnreachableError
 from delta_description.validation import FloatArray, as_times
 
 if TYPE_CHECKING:
@@ -616,7 +616,11 @@ def time_optimal(trajectory: Trajectory, robot: Robot, kinematics: DeltaKinemati
     space = trajectory.space
     # the geometry first: workspace, joint limits, singularity margin (no timing helps there)
     t_geo = np.linspace(0.0, trajectory.duration, max(2, math.ceil(trajectory.duration / 1e-3) + 1))
-    check_trajectory(sample_trajectory(trajectory, kinematics, t_geo), robot, kinematics, is_setpoint=True)
+    try:
+        check_trajectory(sample_trajectory(trajectory, kinematics, t_geo), robot, kinematics, is_setpoint=True)
+    except (UnreachableError, LimitError, SingularityError) as exc:
+        raise type(exc)(f"no time scaling makes this path feasible: {exc} (t: along the path as timed before "
+                        "the re-timing)") from exc
     intervals = motion_intervals(trajectory)
     if not intervals:
         raise InputError("the trajectory never moves: nothing to re-time")
