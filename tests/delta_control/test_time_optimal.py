@@ -189,6 +189,8 @@ def test_infeasible_paths_refused_with_limit_and_amount(thesis_robot: Robot) -> 
 
     with pytest.raises(InputError, match="set-point"):
         time_optimal(StepJointReference(np.zeros(3), np.full(3, 0.3), 0.0, 1.0), thesis_robot, kin)
+    with pytest.raises(InputError, match="too long to re-time at once"):  # 14 turns, 9.1 m > 8 m
+        time_optimal(CircleTrajectory(p0 + np.array([0.1525, 0.0, 0.0]), cycles=14.0), thesis_robot, kin)
     with pytest.raises(ParameterError, match="torque_margin"):
         TimeOptimalSettings(torque_margin=1.5)
     with pytest.raises(ParameterError, match="torque_margin"):

@@ -637,6 +637,12 @@ def time_optimal(trajectory: Trajectory, robot: Robot, kinematics: DeltaKinemati
             t_new += start - t_old
         path = SplinePath.from_trajectory(trajectory, start, end, knot)
         s_grid = path_grid(path, cfg)
+        h = cfg.grid_spacing_m if space == "cartesian" else cfg.grid_spacing_rad
+        if float(s_grid[1] - s_grid[0]) > 4.0 * h:
+            unit = "m" if space == "cartesian" else "rad"
+            raise InputError(f"the moving piece from t = {start:.3f} s to {end:.3f} s is {path.length:.4g} {unit} "
+                             f"long: too long to re-time at once (max_grid_points = {cfg.max_grid_points} at no more "
+                             f"than 4 x {h:g} {unit} apart cover {4.0 * h * (cfg.max_grid_points - 1):.4g} {unit})")
         bounds = _Bounds(robot, cfg, s_grid)
         for attempt in range(cfg.max_resolves + 1):
             profile = _solve(path, kinematics, dynamics, bounds, s_grid, cfg.smoothing_s)
