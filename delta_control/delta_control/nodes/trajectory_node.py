@@ -204,7 +204,7 @@ class TrajectoryNode(Node):
         # that come while one is planned wait behind it, in order
         self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fastest")
         self._waiting: deque[tuple[Future[None] | None, str, Any]] = deque()
-        self.create_timer(0.02, self._planned)
+        self._wake = self.create_guard_condition(self._planned)  # triggered by the planning thread
         self.was_idle = True
         self._status("idle")
         mode = f"scenario {p['scenario']}" if p["scenario"] else "serving goals"
@@ -234,7 +234,9 @@ class TrajectoryNode(Node):
         if self.sequencer is None or work is None:
             self._submit(what, fn)
             return
-        self._waiting.append((self._planner.submit(work), what, fn))
+        future = self._planner.submit(work)
+        self._waiting.append((future, what, fn))
+        future.add_done_callback(lambda _: self._wake.trigger())
 
     def _planned(self) -> None:
         """Submit the waiting requests whose planning is done, in order."""
