@@ -3,6 +3,8 @@ kinematics; the loop closures hold to arithmetic precision (1e-9 m), nothing loo
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -120,3 +122,28 @@ def test_shipped_foxglove_layout_is_current() -> None:
     for topic in ("/delta/scene", "/delta/scene_trails", "/robot_description", "/delta/target", "/delta/view/circle",
                   "/delta/joint_states.effort[0]", "/diagnostics"):
         assert topic in text
+
+
+def test_layout_shows_a_bags_robot_markers_in_the_3d_panel() -> None:
+    """A bag's robot (MarkerArray, bag/scene.py) is visible in the 3-D panel next to the live scene;
+    watched_topics (what delta bench view's client subscribes) is what the panels name."""
+    import json
+
+    from delta_bringup_scripts.bag.scene import ROBOT_MARKERS, ROBOT_TRAILS
+    from delta_bringup_scripts.view.layout import build_layout, watched_topics
+
+    layout = json.loads(build_layout().to_json())
+
+    def configs_3d(node: object) -> list[Any]:  # the 3-D panels' configs (the dicts with a followTf)
+        if isinstance(node, dict):
+            return ([node] if "followTf" in node else []) + [c for v in node.values() for c in configs_3d(v)]
+        return [c for v in node for c in configs_3d(v)] if isinstance(node, list) else []
+
+    [config] = configs_3d(layout)
+    topics = config["topics"]
+    for t in ("/delta/scene", "/delta/scene_trails", ROBOT_MARKERS, ROBOT_TRAILS):
+        assert topics[t]["visible"] is True
+    assert watched_topics() == sorted({"/delta/scene", "/delta/scene_trails", "/delta/tf", ROBOT_MARKERS, ROBOT_TRAILS,
+                                       "/robot_description", "/delta/joint_states", "/delta/joint_setpoint",
+                                       "/delta/ee_position", "/delta/cartesian_setpoint", "/diagnostics",
+                                       "/delta/motion_status"})

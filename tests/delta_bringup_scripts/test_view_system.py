@@ -1,6 +1,10 @@
 """The live view with a real Foxglove client: ``delta sim --view`` and the official WebSocket client
 (``@foxglove/ws-protocol``'s FoxgloveClient, run with node: tests/js/view_client.mjs).
 
+The view subscribes a topic on the ROS side only while a client watches its channel (checked in the
+ROS graph by a probe node of the test); its RViz markers go to ROS subscribers only, never to its
+Foxglove clients (the layout shows a bag's markers: the live robot must come once, from the scene).
+
 Tolerances: the scene's tool point is forward kinematics of a joint state the view drew; at rest the
 joints move by < 1e-4 rad between two frames, i.e. < 0.1 mm at the tool (links ~0.3-0.7 m); arrival is
 the motion commands' 1 mm tolerance (``delta target``)."""
@@ -79,6 +83,42 @@ def sim_with_view(ros_env: dict[str, str]) -> Iterator[int]:
             proc.kill()
 
 
+class Probe:
+    """A test-side ROS node in its own context: the graph, and the view's RViz markers."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from visualization_msgs.msg import MarkerArray
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("test_view_probe", context=self.context, start_parameter_services=False)
+        self.markers: list[Any] = []
+        self.node.create_subscription(MarkerArray, "/delta/robot_markers", self.markers.append, 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def view_subscribes(self, topic: str) -> bool:
+        return any(i.node_name == "delta_view" for i in self.node.get_subscriptions_info_by_topic(topic))
+
+    def spin_until(self, cond: Callable[[], bool], timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+            if cond():
+                return True
+        return False
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
 def test_foxglove_client_sees_the_robot_moves_it_and_is_refused_a_nan(sim_with_view: int) -> None:
     robot = load_robot("thesis_delta")
     kin = DeltaKinematics.from_robot(robot)
@@ -108,8 +148,9 @@ def test_foxglove_client_sees_the_robot_moves_it_and_is_refused_a_nan(sim_with_v
     try:
         info = event(lambda ev: ev.get("ev") == "serverInfo")
         assert {"clientPublish", "services"} <= set(info["capabilities"])
-        send({"op": "subscribe", "topics": ["/delta/joint_states", "/delta/scene", "/delta/motion_status"],
-              "every_ms": 30})
+        # every status line (the client shows at most one message per topic every every_ms)
+        send({"op": "subscribe", "topics": ["/delta/motion_status"], "every_ms": 0})
+        send({"op": "subscribe", "topics": ["/delta/joint_states", "/delta/scene"], "every_ms": 30})
         # the scene decodes (protobuf, schema from the server) and draws the robot where FK puts it
         js = event(msg_on("/delta/joint_states"))["msg"]
         assert js["name"] == ["shoulder_1", "shoulder_2", "shoulder_3"]
@@ -132,6 +173,13 @@ def test_foxglove_client_sees_the_robot_moves_it_and_is_refused_a_nan(sim_with_v
         st = event(lambda ev: ev.get("ev") == "status")
         assert "unreachable" in st["message"] or "misses" in st["message"], st
 
+        # the lockstep loop runs (simulated time advances) before a goal is sent: the trajectory node
+        # refuses goals while it does not, and "Ctrl-C to stop" may come before the first steps
+        def stamp(ev: dict[str, Any]) -> float:
+            h = ev["msg"]["header"]["stamp"]
+            return float(h["sec"] + h["nanosec"] * 1e-9)
+        t0 = stamp(event(msg_on("/delta/joint_states")))
+        event(lambda ev: msg_on("/delta/joint_states")(ev) and stamp(ev) > t0 + 0.2, 30)
         goal = np.array([0.05, 0.05, -0.7])
         send({**point, "msg": {"x": goal[0], "y": goal[1], "z": goal[2]}})
         event(lambda ev: ev.get("ev") == "msg" and ev["topic"] == "/delta/motion_status"
@@ -142,6 +190,33 @@ def test_foxglove_client_sees_the_robot_moves_it_and_is_refused_a_nan(sim_with_v
         scene = event(lambda ev: msg_on("/delta/scene")(ev) and any(e["id"] == "goal" for e in ev["msg"]["entities"]))
         g = next(e for e in scene["msg"]["entities"] if e["id"] == "goal")["spheres"][0]["pose"]["position"]
         np.testing.assert_allclose([g["x"], g["y"], g["z"]], goal, atol=1e-9)
+
+        # a topic is subscribed on the ROS side only while the client watches its channel
+        probe = Probe()
+        try:
+            send({"op": "topics"})
+            advertised = event(lambda ev: ev.get("ev") == "topics")["topics"]
+            # the probe has discovered the view once it sees the scene's input subscribed
+            assert probe.spin_until(lambda: probe.view_subscribes("/delta/joint_states"), 5.0)
+            assert "/delta/joint_command" in advertised  # advertised, nobody watches it: not subscribed
+            assert not probe.view_subscribes("/delta/joint_command")
+            send({"op": "subscribe", "topics": ["/delta/joint_command"]})
+            cmd = event(msg_on("/delta/joint_command"))["msg"]
+            assert cmd["name"] == ["shoulder_1", "shoulder_2", "shoulder_3"]
+            assert probe.spin_until(lambda: probe.view_subscribes("/delta/joint_command"), 5.0)
+            send({"op": "unsubscribe", "topics": ["/delta/joint_command"]})
+            assert probe.spin_until(lambda: not probe.view_subscribes("/delta/joint_command"), 5.0)
+            # RViz markers while a ROS node subscribes (the probe), the robot at FK of a joint state;
+            # never advertised to Foxglove (the view re-scans the graph every second: wait 1.5 s)
+            assert probe.spin_until(lambda: len(probe.markers) >= 3, 5.0)
+            markers = probe.markers[-1].markers
+            assert markers[0].header.frame_id == "base_link" and len(markers) == 22  # as in a bag (bag/scene.py)
+            probe.spin_until(lambda: False, 1.5)
+            send({"op": "topics"})
+            advertised = event(lambda ev: ev.get("ev") == "topics")["topics"]
+            assert "/delta/robot_markers" not in advertised and "/delta/scene" in advertised
+        finally:
+            probe.close()
     finally:
         send({"op": "close"})
         try:

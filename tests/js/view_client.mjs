@@ -4,7 +4,10 @@
 //   node view_client.mjs ws://127.0.0.1:8765
 //
 // stdin, one JSON object per line:
-//   {"op": "subscribe", "topics": ["/delta/joint_states", ...], "every_ms": 20}   ("*" = every channel)
+//   {"op": "subscribe", "topics": ["/delta/joint_states", ...], "every_ms": 20}   ("*" = every channel;
+//                                                         every_ms applies to these topics, default 20)
+//   {"op": "unsubscribe", "topics": ["/delta/joint_states", ...]}
+//   {"op": "topics"}                                      (the advertised channels' topics)
 //   {"op": "publish", "topic": "/delta/target", "schemaName": "geometry_msgs/msg/Point",
 //    "definition": "<ros2msg text>", "msg": {"x": 0.05, "y": "NaN", "z": -0.7}}     (CDR; "NaN"/"Infinity" strings -> numbers)
 //   {"op": "call", "service": "/delta/view/home"}        (std_srvs/Trigger, CDR)
@@ -13,7 +16,8 @@
 //   {"op": "close"}
 // stdout events: serverInfo, advertise, msg (decoded: ros2msg channels by @foxglove/rosmsg2-serialization,
 // protobuf channels by protobufjs from the advertised FileDescriptorSet; at most one per topic every
-// `every_ms`), status, removeStatus, serviceResponse, serviceFailure, asset, counts, error, closed.
+// `every_ms`), status, removeStatus, serviceResponse, serviceFailure, asset, counts, topics, unsubscribed,
+// error, closed.
 import { parse as parseMessageDefinition } from "@foxglove/rosmsg";
 import { MessageReader, MessageWriter } from "@foxglove/rosmsg2-serialization";
 import wsProtocol from "@foxglove/ws-protocol";
@@ -41,7 +45,7 @@ const byTopic = new Map(); // topic -> channel
 const subs = new Map(); // subscription id -> {topic, decode, every, last}
 const counts = {};
 const services = new Map(); // name -> service
-const wanted = { topics: new Set(), every: 20 };
+const wanted = new Map(); // topic or "*" -> every_ms
 const published = new Map(); // topic -> {id, writer}
 let callId = 1;
 
@@ -67,10 +71,11 @@ function decoderFor(ch) {
 function subscribeWanted() {
   for (const ch of channels.values()) {
     if (ch.subscribed) continue;
-    if (!(wanted.topics.has("*") || wanted.topics.has(ch.topic))) continue;
+    const every = wanted.get(ch.topic) ?? wanted.get("*");
+    if (every === undefined) continue;
     ch.subscribed = true;
     const id = client.subscribe(ch.id);
-    subs.set(id, { topic: ch.topic, decode: ch.decode, every: wanted.every, last: -Infinity });
+    subs.set(id, { topic: ch.topic, decode: ch.decode, every, last: -Infinity });
   }
 }
 
@@ -146,9 +151,20 @@ rl.on("line", (line) => {
   if (!line.trim()) return;
   const cmd = JSON.parse(line);
   if (cmd.op === "subscribe") {
-    for (const t of cmd.topics) wanted.topics.add(t);
-    wanted.every = cmd.every_ms ?? wanted.every;
+    for (const t of cmd.topics) wanted.set(t, cmd.every_ms ?? 20);
     subscribeWanted();
+  } else if (cmd.op === "unsubscribe") {
+    for (const t of cmd.topics) wanted.delete(t);
+    for (const [id, s] of subs) {
+      if (!cmd.topics.includes(s.topic)) continue;
+      client.unsubscribe(id);
+      subs.delete(id);
+      const ch = byTopic.get(s.topic);
+      if (ch) ch.subscribed = false;
+    }
+    emit({ ev: "unsubscribed", topics: cmd.topics });
+  } else if (cmd.op === "topics") {
+    emit({ ev: "topics", topics: [...byTopic.keys()].sort() });
   } else if (cmd.op === "publish") {
     let p = published.get(cmd.topic);
     if (!p) {

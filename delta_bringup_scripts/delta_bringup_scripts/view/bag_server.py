@@ -4,15 +4,20 @@ Every channel of the MCAP file goes out with its own schema and encoding (the su
 as ``ros2msg`` / ``cdr``, a recorded scene as it was written), each message at its log time, paced
 against the wall clock at ``rate`` x real time. The server advertises the bag's time range, so
 Foxglove shows its playback bar: play, pause, speed and seek act on the server
-(:class:`Playback`, the SDK's playback-control requests). A bag without a scene channel gets one
-drawn from its joint states, at 30 Hz of bag time (the live view's :class:`~.state.ViewState` and
-:mod:`.scene`); after a seek the trails start afresh.
+(:class:`Playback`, the SDK's playback-control requests). A bag that carries the robot -- a
+``foxglove.SceneUpdate`` channel :data:`~.scene.SCENE_TOPIC`, or the MarkerArray
+``/delta/robot_markers`` that ``delta sim --record`` / ``delta bag scene`` write
+(:mod:`delta_bringup_scripts.bag.scene`) -- is served as it is, its scene being the recorded one
+(drawing one more would show the robot twice: the shipped layout shows both kinds). A bag with
+neither gets a scene drawn from its joint states, at 30 Hz of bag time (the live view's
+:class:`~.state.ViewState` and :mod:`.scene`); after a seek the trails start afresh.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -71,6 +76,15 @@ class Playback:
 
     def ended(self, wall_ns: int) -> bool:
         return self.now(wall_ns) >= self.end_ns
+
+
+def draws_scene(topics: Iterable[str]) -> bool:
+    """Whether ``delta view BAG`` draws a scene for a bag of these topics: only when it carries no robot
+    of its own (no :data:`~.scene.SCENE_TOPIC`, no ``/delta/robot_markers``)."""
+    from delta_bringup_scripts.bag.scene import ROBOT_MARKERS
+    from delta_bringup_scripts.view.scene import SCENE_TOPIC
+
+    return not {SCENE_TOPIC, ROBOT_MARKERS} & set(topics)
 
 
 def mcap_file(bag: Path) -> Path:
@@ -135,7 +149,7 @@ def serve_bag(bag: Path, settings: ViewSettings, rate: float = 1.0, loop: bool =
     with path.open("rb") as f:
         summary = make_reader(f).get_summary()
     stats = None if summary is None else summary.statistics
-    if stats is None or stats.message_count == 0:
+    if summary is None or stats is None or stats.message_count == 0:
         raise InputError(f"{path} has no summary statistics (a bag whose recorder was killed: run delta bag "
                          "reindex on it first) or no messages")
     playback = Playback(int(stats.message_start_time), int(stats.message_end_time), speed=rate)
@@ -146,17 +160,19 @@ def serve_bag(bag: Path, settings: ViewSettings, rate: float = 1.0, loop: bool =
                                    context=ctx, message_backlog_size=settings.backlog,
                                    playback_time_range=(playback.start_ns, playback.end_ns))
     channels: dict[int, Any] = {}
-    has_scene = summary is not None and any(c.topic == sc.SCENE_TOPIC for c in summary.channels.values())
-    drawn = None if has_scene else (SceneUpdateChannel(sc.SCENE_TOPIC, context=ctx),
-                                    SceneUpdateChannel(sc.TRAILS_TOPIC, context=ctx),
-                                    FrameTransformsChannel(sc.TRANSFORMS_TOPIC, context=ctx))
+    drawn = None
+    if draws_scene(c.topic for c in summary.channels.values()):
+        drawn = (SceneUpdateChannel(sc.SCENE_TOPIC, context=ctx), SceneUpdateChannel(sc.TRAILS_TOPIC, context=ctx),
+                 FrameTransformsChannel(sc.TRANSFORMS_TOPIC, context=ctx))
     halt = threading.Event()
     saved: dict[int, Any] = {}
     if stop is None and threading.current_thread() is threading.main_thread():
         saved = {s: signal.signal(s, lambda *_: halt.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     should_stop = stop if stop is not None else halt.is_set
     print(f"{label}: serving {path} on ws://{settings.host}:{server.port} "
-          f"({stats.message_count} messages, {(playback.end_ns - playback.start_ns) * 1e-9:.2f} s)", flush=True)
+          f"({stats.message_count} messages, {(playback.end_ns - playback.start_ns) * 1e-9:.2f} s; "
+          f"{'the bag' + chr(39) + 's own scene' if drawn is None else 'scene drawn from its joint states'})",
+          flush=True)
     sent = 0
     f = path.open("rb")
     try:
@@ -168,6 +184,7 @@ def serve_bag(bag: Path, settings: ViewSettings, rate: float = 1.0, loop: bool =
             with lock:
                 start = playback.now(time.monotonic_ns())
                 playback.take_seek()
+            f.seek(0)  # a new reader after a seek or a loop reads the file from its magic on
             it = make_reader(f).iter_messages(start_time=start, log_time_order=True)
             next_frame = start
             frame_ns = round(1e9 / settings.scene_rate_hz)

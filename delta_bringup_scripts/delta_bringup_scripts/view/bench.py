@@ -1,12 +1,14 @@
 """``delta bench view``: what the live Foxglove view costs the lockstep suite.
 
 One run of ``delta sim`` (lockstep, ctc, 1 kHz), the thesis circle requested over and over;
-phases alternate without and with the view (``python -m delta_bringup_scripts.view.node`` and,
-unless ``--no-client``, the node Foxglove client of tests/js subscribed to every channel, decoding
-one message per topic and second), each ``--phase`` s of wall time after ``--warmup`` s. Per phase:
-simulated steps per wall second (``/clock`` advance / dt), and with the view the scene frames it
-drew per second and the scene messages the client received per second. The view's own start-up
-is outside the measured windows.
+phases alternate without and with the view (``python -m delta_bringup_scripts.view.node`` and
+the node Foxglove client of tests/js, decoding one message per topic and second, subscribed to
+what Foxglove subscribes with the shipped layout, every tab open (``--client layout``, default:
+:func:`~.layout.watched_topics`), to every channel (``--client all``, the worst case) or no client
+(``--client none``)), each ``--phase`` s of wall time after ``--warmup`` s. Per phase: simulated
+steps per wall second (``/clock`` advance / dt), and with the view the scene frames it drew, the
+messages it forwarded per second and the scene messages the client received per second. The view's
+own start-up is outside the measured windows.
 """
 
 from __future__ import annotations
@@ -53,18 +55,24 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--pairs", type=int, default=3, help="phase pairs (without, with the view; default 3)")
     parser.add_argument("--phase", type=float, default=15.0, metavar="S", help="measured wall time per phase")
     parser.add_argument("--warmup", type=float, default=3.0, metavar="S", help="settling time before each phase")
-    parser.add_argument("--no-client", action="store_true", help="run the view without a connected client")
+    parser.add_argument("--client", choices=("layout", "all", "none"), default="layout",
+                        help="what the Foxglove client subscribes: the shipped layout's topics (default), every "
+                             "channel, or no client at all")
     args = parser.parse_args(argv)
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
+    from delta_bringup_scripts.view.layout import watched_topics
     from delta_description.ros import interfaces as ifc
 
     node_exe = shutil.which("node")
-    use_client = not args.no_client and node_exe is not None and (JS / "node_modules").is_dir()
-    if not args.no_client and not use_client:
+    use_client = args.client != "none" and node_exe is not None and (JS / "node_modules").is_dir()
+    topics = ["*"] if args.client == "all" else watched_topics()
+    if use_client:
+        print(f"delta bench view: the client subscribes {', '.join(topics)}", flush=True)
+    if args.client != "none" and not use_client:
         print("delta bench view: node or tests/js/node_modules missing (npm ci in tests/js): no client", flush=True)
     sim_lines: list[str] = []
     sim = subprocess.Popen([sys.executable, "-m", "delta_bringup_scripts.cli", "sim"], stdout=subprocess.PIPE,
@@ -106,7 +114,7 @@ def main(argv: list[str]) -> int:
                                                   stderr=subprocess.STDOUT, text=True)
                         _reader(client, client_lines)
                         assert client.stdin is not None
-                        client.stdin.write(json.dumps({"op": "subscribe", "topics": ["*"], "every_ms": 1000}) + "\n")
+                        client.stdin.write(json.dumps({"op": "subscribe", "topics": topics, "every_ms": 1000}) + "\n")
                         client.stdin.flush()
                 spin_for(args.warmup)
                 c0, t0 = clock["ns"], time.monotonic()
@@ -128,9 +136,11 @@ def main(argv: list[str]) -> int:
                 if view is not None:
                     view.terminate()
                     view.wait(timeout=20)
-                    m = re.search(r"(\d+) frames drawn \((\d+) skipped\)", "".join(view_lines))
+                    m = re.search(r"(\d+) frames drawn \((\d+) skipped\), (\d+) messages forwarded",
+                                  "".join(view_lines))
                     if m:
                         row["frames"], row["skipped"] = int(m.group(1)), int(m.group(2))
+                        row["forwarded_per_s"] = int(m.group(3)) / (args.phase + args.warmup)
                 rows.append(row)
                 extra = "".join(f", {k} {v:.1f}" if isinstance(v, float) else f", {k} {v}"
                                 for k, v in row.items() if k not in ("pair", "view", "steps_per_s"))

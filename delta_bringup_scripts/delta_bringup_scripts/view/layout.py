@@ -1,11 +1,15 @@
 """The Foxglove layout shipped with the view (``delta_layout.json`` next to this file), built with the
 SDK's layout types (``foxglove.layouts``) so it stays valid for the app version the SDK targets.
 
-3-D panel (the scene, trails and URDF transforms; a URDF layer from ``/robot_description``, hidden:
-the scene draws the robot), plots of the measured and desired joint angles, of the tracking error
-of the tool (measured ``/delta/ee_position`` and desired ``/delta/cartesian_setpoint``) and of the
-applied joint torques, the diagnostics summary, the motion status, a Publish panel for
-``/delta/target`` and service buttons for home, circle, pick-place and stop.
+3-D panel (the live view's scene, trails and URDF transforms, and a recorded bag's robot and trails,
+``visualization_msgs/MarkerArray`` on ``/delta/robot_markers`` and ``/delta/robot_trails``
+(:mod:`delta_bringup_scripts.bag.scene`): the live view never advertises those two, and ``delta view
+BAG`` draws no scene of its own for a bag that has them, so the robot is drawn once either way; a URDF
+layer from ``/robot_description``, hidden: the scene draws the robot), plots of the measured and
+desired joint angles, of the tracking error of the tool (measured ``/delta/ee_position`` and
+desired ``/delta/cartesian_setpoint``) and of the applied joint torques, the diagnostics summary,
+the motion status, a Publish panel for ``/delta/target`` and service buttons for home, circle,
+pick-place and stop.
 
 ``python -m delta_bringup_scripts.view.layout`` rewrites the file (a test checks it is current).
 """
@@ -18,6 +22,7 @@ from pathlib import Path
 
 import foxglove.layouts as fl
 
+from delta_bringup_scripts.bag.scene import ROBOT_MARKERS, ROBOT_TRAILS
 from delta_bringup_scripts.view import scene as sc
 
 LAYOUT_FILE = Path(__file__).with_name("delta_layout.json")
@@ -34,7 +39,9 @@ def build_layout() -> fl.Layout:
     three_d = fl.ThreeDeePanel(title="Delta robot", config=fl.ThreeDeeConfig(
         fixed_frame=sc.BASE_FRAME, follow_tf=sc.BASE_FRAME,
         topics={sc.SCENE_TOPIC: fl.BaseRendererSceneUpdateTopicSettings(visible=True),
-                sc.TRAILS_TOPIC: fl.BaseRendererSceneUpdateTopicSettings(visible=True)},
+                sc.TRAILS_TOPIC: fl.BaseRendererSceneUpdateTopicSettings(visible=True),
+                ROBOT_MARKERS: fl.BaseRendererRosMarkerTopicSettings(visible=True),
+                ROBOT_TRAILS: fl.BaseRendererRosMarkerTopicSettings(visible=True)},
         layers={"urdf": fl.BaseRendererUrdfLayerSettings(layer_id="foxglove.Urdf", instance_id="urdf",
                                                           label="URDF (delta urdf)", source_type="topic",
                                                           topic="/robot_description", visible=False)}))
@@ -70,6 +77,28 @@ def build_layout() -> fl.Layout:
         fl.SplitItem(proportion=3, content=three_d),
         fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
             fl.SplitItem(proportion=3, content=tabs), fl.SplitItem(proportion=2, content=control)]))]))
+
+
+def watched_topics() -> list[str]:
+    """The topics Foxglove subscribes with this layout, every tab open: those its panels name (a plot's
+    message path without the field part), the frame transforms (the 3-D panel takes every transform
+    topic), not the Publish panel's (it publishes) nor the services."""
+    found: set[str] = {sc.TRANSFORMS_TOPIC}
+
+    def walk(node: object, key: str = "") -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if k.startswith("/"):
+                    found.add(k)
+                walk(v, k)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v, key)
+        elif isinstance(node, str) and node.startswith("/") and key not in ("topicName", "serviceName"):
+            found.add(node.split(".")[0].split("[")[0])
+
+    walk(json.loads(build_layout().to_json()))
+    return sorted(found)
 
 
 def layout_json() -> str:

@@ -1,11 +1,16 @@
 """The live view: a Foxglove WebSocket server (``foxglove-sdk``) on the running suite.
 
-Forwarding: every ``/delta/...`` topic and ``/diagnostics`` (as ``foxglove_bridge`` does) goes to
-the clients as the raw CDR bytes that came off the wire, on a channel with the topic's ROS 2
-schema (encoding ``ros2msg``, the ``.msg`` definition with its dependencies, as rosbag2 stores it:
-:func:`delta_bringup_scripts.bag.schema.message_type`) and message encoding ``cdr``, logged at
-the receive time. Subscriptions are raw (no Python message is built) and made as the recorder
-makes them (the suite's topics at once, a graph re-scan every second for others).
+Forwarding: every ``/delta/...`` topic and ``/diagnostics`` on the ROS graph (a re-scan every
+second) is advertised as a channel with the topic's ROS 2 schema (encoding ``ros2msg``, the
+``.msg`` definition with its dependencies, as rosbag2 stores it:
+:func:`delta_bringup_scripts.bag.schema.message_type`) and message encoding ``cdr``. As
+``foxglove_bridge`` does, the topic is subscribed on the ROS side only while at least one client
+subscribes its channel (the server listener's ``on_subscribe`` / ``on_unsubscribe``, counted per
+client), and its messages go out as the raw CDR bytes that came off the wire, logged at the receive
+time; an unwatched topic costs the suite nothing. Subscriptions are raw (no Python message is
+built). The view's own inputs (:data:`INPUTS`: joint states, Cartesian set-points, motion status)
+stay subscribed for the scene and the status messages; they are forwarded only while watched too,
+and a client that subscribes ``/delta/motion_status`` gets its latest line at once.
 
 Scene: :data:`~.scene.SCENE_TOPIC` (``foxglove.SceneUpdate``: the robot from the newest measured
 joint angles, forward kinematics and the passive angles, the current goal, optionally the
@@ -14,8 +19,11 @@ joint) at ``scene_rate_hz`` (30), :data:`~.scene.TRAILS_TOPIC` (desired and meas
 at ``trail_rate_hz`` (5); ``/robot_description`` (``std_msgs/msg/String``, the URDF ``delta
 urdf`` prints) every 2 s and when a client subscribes, also served as the asset
 ``package://delta_description/urdf/<robot>.urdf``. For RViz, the same robot as
-``visualization_msgs/MarkerArray`` on ``/delta/robot_markers`` (published only while someone
-subscribes).
+``visualization_msgs/MarkerArray`` on ``/delta/robot_markers`` (a ROS topic, published only while
+a ROS subscriber -- RViz, a recorder -- is matched; drawn from the frame's figure only then). The
+view never advertises ``/delta/robot_markers`` or ``/delta/robot_trails`` (:data:`OWN_TOPICS`) to
+its Foxglove clients: the shipped layout shows those topics for bags (``delta bag scene``), and on
+the live view the robot comes once, from the scene. A scene channel nobody watches is not drawn.
 
 Clients: publishing on ``/delta/target`` and ``/delta/motion`` (:mod:`.client_input`: the checks
 of ``delta target``; a refused request is a server status message of level error and a line
@@ -24,9 +32,10 @@ of ``delta target``; a refused request is a server status message of level error
 CDR) send that motion. The trajectory node's own rejections are also shown as status messages.
 
 Cost and slow clients: one thread, one wait set of the raw subscriptions (no executor), messages
-taken in batches; the control streams are subscribed best effort (the suite's publishers never
-wait for the view); a frame that falls behind is skipped, not made up; each client has a backlog of
-``backlog`` messages in the SDK, the oldest dropped when it is full (``docs/benchmarks.md``, view).
+taken in batches; only watched topics subscribed; the control streams are subscribed best effort
+(the suite's publishers never wait for the view); a frame that falls behind is skipped, not made
+up; each client has a backlog of ``backlog`` messages in the SDK, the oldest dropped when it is
+full (``docs/benchmarks.md``, view).
 """
 
 from __future__ import annotations
@@ -50,6 +59,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message, serialize_message
 
 from delta_bringup_scripts.bag.recorder_node import known_topics, message_class, request_for, selected
+from delta_bringup_scripts.bag.scene import ROBOT_MARKERS, ROBOT_TRAILS
 from delta_bringup_scripts.view import scene as sc
 from delta_bringup_scripts.view.client_input import MOTIONS, client_request
 from delta_bringup_scripts.view.figure import robot_figure
@@ -60,10 +70,13 @@ from delta_description.errors import DeltaError, InputError
 NODE_NAME = "delta_view"
 #: Topics forwarded (glob patterns).
 FORWARDED: tuple[str, ...] = ("/delta/*", "/diagnostics")
-MARKERS_TOPIC = "/delta/robot_markers"
+MARKERS_TOPIC = ROBOT_MARKERS
 DESCRIPTION_TOPIC = "/robot_description"
-#: Topics of the view's own making, never forwarded.
-OWN_TOPICS = frozenset({MARKERS_TOPIC})
+#: The robot as markers (the view's RViz topic; the trails of a bag's scene, e.g. one played back by
+#: ``delta replay``): never forwarded, the live view's clients get the robot from the scene alone.
+OWN_TOPICS = frozenset({MARKERS_TOPIC, ROBOT_TRAILS})
+#: What the view itself reads (subscribed while the view runs, forwarded only while watched).
+INPUTS = frozenset({"/delta/joint_states", "/delta/cartesian_setpoint", "/delta/motion_status"})
 #: Service name -> motion.
 SERVICES: dict[str, str] = {f"/delta/view/{m.replace('-', '_')}": m for m in MOTIONS}
 #: Keep-last depth of a forwarded subscription (messages; a slow view drops the oldest).
@@ -117,15 +130,19 @@ def _qos(kind: str) -> QoSProfile:
 
 
 class _Forward:
-    """One raw subscription and its Foxglove channel (made at the first message)."""
+    """One forwarded topic: its Foxglove channel (advertised when the topic is found), the clients
+    subscribed to it, and its raw ROS subscription (only while watched, or always for :data:`INPUTS`)."""
 
-    __slots__ = ("channel", "cls", "pointer", "sub", "take", "topic", "type_name")
+    __slots__ = ("channel", "clients", "cls", "input", "last", "pointer", "qos", "sub", "take", "topic", "type_name")
 
-    def __init__(self, sub: Any, cls: Any, topic: str, type_name: str) -> None:
-        self.sub, self.cls, self.topic, self.type_name = sub, cls, topic, type_name
-        self.take = sub.handle.take_message
-        self.pointer = sub.handle.pointer
-        self.channel: Channel | None = None
+    def __init__(self, topic: str, type_name: str, channel: Channel, qos: QoSProfile | None, is_input: bool) -> None:
+        self.topic, self.type_name, self.channel, self.qos, self.input = topic, type_name, channel, qos, is_input
+        self.cls = message_class(type_name)
+        self.clients: set[int] = set()
+        self.sub: Any = None
+        self.take: Any = None
+        self.pointer: Any = None
+        self.last: bytes | None = None  # the newest message of a latched input (sent to a client that joins)
 
 
 class _Listener(ServerListener):
@@ -138,9 +155,11 @@ class _Listener(ServerListener):
     def on_subscribe(self, client: Any, channel: Any) -> None:
         if channel.topic == DESCRIPTION_TOPIC:
             self.inbox.put(("describe", None))
+        else:
+            self.inbox.put(("watch", (client.id, channel.topic, True)))
 
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        return None
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:  # also when the client disconnects
+        self.inbox.put(("watch", (client.id, channel.topic, False)))
 
     def on_client_advertise(self, client: Any, channel: Any) -> None:
         self.channels[(client.id, channel.id)] = (channel.topic, channel.encoding)
@@ -172,8 +191,8 @@ class ViewNode(Node):
         self.inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.listener = _Listener(self.inbox)
         self.context_fg = Context()
-        self._entries: list[_Forward] = []
-        self._by_topic: dict[str, _Forward] = {}
+        self._entries: list[_Forward] = []  # the subscribed ones (the wait set's)
+        self._by_topic: dict[str, _Forward] = {}  # every advertised one
         self._wait_set: Any = None
         self.frames = 0
         self.frames_skipped = 0
@@ -204,9 +223,10 @@ class ViewNode(Node):
         self.pub_markers = None
         if settings.markers:
             self.pub_markers = self.create_publisher(_msg("visualization_msgs/msg/MarkerArray"), MARKERS_TOPIC, 10)
-        for topic, (type_name, kind) in known_topics().items():
-            if selected(topic, FORWARDED):
-                self._subscribe(topic, type_name, _qos(kind))
+        self._known = {topic: (type_name, _qos(kind)) for topic, (type_name, kind) in known_topics().items()
+                       if selected(topic, FORWARDED)}
+        for topic in sorted(INPUTS):
+            self._advertise(topic, *self._known[topic])
         self.rescan()
 
     # ----- Foxglove side ----------------------------------------------------------------------------
@@ -246,6 +266,8 @@ class ViewNode(Node):
                 return
             if kind == "describe":
                 self.description_channel.log(self._description_cdr, log_time=time.time_ns())
+            elif kind == "watch":
+                self._watch(*item)
             elif kind == "motion":
                 self.pub_motion.publish(String(data=item))
             elif kind == "publish":
@@ -262,24 +284,60 @@ class ViewNode(Node):
                     self.pub_motion.publish(String(data=req.motion))
 
     # ----- ROS side ---------------------------------------------------------------------------------
-    def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
-        cls = message_class(type_name)
-        sub = self.create_subscription(cls, topic, lambda *_: None, qos, raw=True)
-        e = _Forward(sub, cls, topic, type_name)
+    def _advertise(self, topic: str, type_name: str, qos: QoSProfile | None) -> None:
+        """A channel for ``topic`` (subscribed on the ROS side at once if the view reads it)."""
+        channel = Channel(topic, schema=ros2msg_schema(type_name), message_encoding="cdr", context=self.context_fg)
+        e = self._by_topic[topic] = _Forward(topic, type_name, channel, qos, topic in INPUTS)
+        if e.input:
+            self._subscribe(e)
+
+    def _subscribe(self, e: _Forward) -> None:
+        qos = e.qos
+        if qos is None:  # a topic the suite does not declare: the QoS its publishers offer (rosbag2's rule)
+            qos = request_for([p.qos_profile for p in self.get_publishers_info_by_topic(e.topic)], DEPTH)
+        e.sub = self.create_subscription(e.cls, e.topic, lambda *_: None, qos, raw=True)
+        e.take, e.pointer = e.sub.handle.take_message, e.sub.handle.pointer
         self._entries.append(e)
-        self._by_topic[topic] = e
         self._wait_set = None
 
+    def _unsubscribe(self, e: _Forward) -> None:
+        self._entries.remove(e)
+        self.destroy_subscription(e.sub)
+        e.sub = e.take = e.pointer = None
+        self._wait_set = None
+
+    def _watch(self, client: int, topic: str, on: bool) -> None:
+        """A client subscribed (``on``) or unsubscribed a channel: subscribe the ROS topic while watched."""
+        e = self._by_topic.get(topic)
+        if e is None:  # the scene's channels: drawn while they have sinks (draw)
+            return
+        if on:
+            e.clients.add(client)
+            if e.sub is None:
+                self._subscribe(e)
+            if e.last is not None:
+                e.channel.log(e.last, log_time=time.time_ns())
+        else:
+            e.clients.discard(client)
+            if not e.clients and not e.input and e.sub is not None:
+                self._unsubscribe(e)
+
+    @property
+    def subscribed(self) -> list[str]:
+        """The topics subscribed on the ROS side now."""
+        return sorted(e.topic for e in self._entries)
+
     def rescan(self) -> None:
-        """Subscribe to every forwarded topic of the graph not subscribed yet (QoS as offered)."""
+        """Advertise every forwarded topic of the graph not advertised yet (one type; the suite's topics
+        with their declared QoS, others with the QoS their publishers offer when subscribed)."""
         for topic, types in self.get_topic_names_and_types():
             if topic in self._by_topic or topic in OWN_TOPICS or not selected(topic, FORWARDED) or len(types) != 1:
                 continue
-            offered = [p.qos_profile for p in self.get_publishers_info_by_topic(topic)]
-            if not offered:
+            type_name, qos = self._known.get(topic, (types[0], None))
+            if type_name != types[0]:
                 continue
             try:
-                self._subscribe(topic, types[0], request_for(offered, DEPTH))
+                self._advertise(topic, type_name, qos)
             except InputError as exc:
                 self.get_logger().warn(f"not forwarding {topic}: {exc}", once=True)
 
@@ -298,6 +356,7 @@ class ViewNode(Node):
                 return
             self.state.desired([int(t0 + o) for o in offsets], p)
         elif t == ifc.MOTION_STATUS:
+            e.last = data
             text = deserialize_message(data, e.cls).data
             self.state.status(text)
             if text.startswith("rejected"):
@@ -313,12 +372,11 @@ class ViewNode(Node):
                 break
             data, info = got
             recv = info["received_timestamp"] or time.time_ns()
-            if e.channel is None:
-                e.channel = Channel(e.topic, schema=ros2msg_schema(e.type_name), message_encoding="cdr",
-                                    context=self.context_fg)
-            e.channel.log(data, log_time=recv)
-            self._on_message(e, data, recv)
-            n += 1
+            if e.clients:
+                e.channel.log(data, log_time=recv)
+                n += 1
+            if e.input:
+                self._on_message(e, data, recv)
         self.forwarded += n
         return n
 
@@ -341,8 +399,8 @@ class ViewNode(Node):
 
     # ----- the scene --------------------------------------------------------------------------------
     def draw(self, now_ns: int, trails: bool) -> bool:
-        """Draw the newest joint state (scene, transforms, markers; the trails if ``trails``).
-        Returns whether there was a joint state to draw."""
+        """Draw the newest joint state (scene, transforms, markers; the trails if ``trails``), each only
+        if someone watches it. Returns whether a frame was drawn."""
         from delta_description.ros.convert import joint_state_arrays
 
         if self._latest_state is None:
@@ -356,15 +414,22 @@ class ViewNode(Node):
         if self.state.theta is None:
             return False
         th, goal = self.state.theta, self.state.goal
+        scene, tf = self.scene_channel.has_sinks(), self.tf_channel.has_sinks()
+        trails = trails and self.trails_channel.has_sinks()
+        markers = self.pub_markers is not None and self.pub_markers.get_subscription_count() > 0
+        if not (scene or tf or trails or markers):
+            return False
         try:
-            self.scene_channel.log(sc.scene_update(self.robot, th, stamp_ns=now_ns, goal=goal,
-                                                   workspace=self.settings.workspace), log_time=now_ns)
-            self.tf_channel.log(sc.frame_transforms(self.robot, th, stamp_ns=now_ns), log_time=now_ns)
+            if scene:
+                self.scene_channel.log(sc.scene_update(self.robot, th, stamp_ns=now_ns, goal=goal,
+                                                       workspace=self.settings.workspace), log_time=now_ns)
+            if tf:
+                self.tf_channel.log(sc.frame_transforms(self.robot, th, stamp_ns=now_ns), log_time=now_ns)
             if trails:
                 desired, measured = self.state.trails()
                 self.trails_channel.log(sc.trails_update(stamp_ns=now_ns, desired_trail=desired,
                                                          measured_trail=measured), log_time=now_ns)
-            if self.pub_markers is not None and self.pub_markers.get_subscription_count() > 0:
+            if markers and self.pub_markers is not None:
                 from delta_bringup_scripts.view.markers import robot_markers
 
                 self.pub_markers.publish(robot_markers(self.robot, robot_figure(self.robot, th), stamp, goal))
