@@ -23,7 +23,6 @@ import argparse
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -45,32 +44,46 @@ def _say(text: str) -> None:
 
 
 class _Probe:
+    """Receive times of the suite's messages, as cheaply as the nodes take them (raw bytes, the
+    header stamp read at its fixed offset, a LeanSpinner): a probe on the executor with message
+    objects cost a good part of a core at 1 kHz on this 2-core machine, next to the suite it measures."""
+
     def __init__(self) -> None:
+        import struct
+
         import rclpy
+        from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
         from delta_description.ros import interfaces as ifc
-        from delta_description.ros.convert import time_ns
+        from delta_description.ros.spinner import LeanSpinner
 
         self.rclpy = rclpy
-        self.node = rclpy.create_node("delta_bench_probe")
+        self.node = rclpy.create_node("delta_bench_probe", start_parameter_services=False)
         self.rx: dict[str, list[tuple[int, float]]] = {"state": [], "cmd": [], "cart": [], "joint": []}
+        stamp = struct.Struct("<iI")  # builtin_interfaces/Time, first in every message here (after the CDR header)
 
-        def rec(key: str) -> Callable[[Any], None]:
-            def cb(m: Any) -> None:
-                self.rx[key].append((time_ns(m.header.stamp), time.monotonic()))
+        def rec(key: str) -> Callable[[bytes], None]:
+            out = self.rx[key]
+
+            def cb(data: bytes) -> None:
+                sec, nsec = stamp.unpack_from(data, 4)
+                out.append((sec * 1_000_000_000 + nsec, time.monotonic()))
             return cb
 
         n = self.node
-        self.sub_state = n.create_subscription(JointState, ifc.JOINT_STATES, rec("state"), ifc.CONTROL_QOS)
-        self.sub_cmd = n.create_subscription(JointState, ifc.JOINT_COMMAND, rec("cmd"), ifc.CONTROL_QOS)
+        self.sub_state = n.create_subscription(JointState, ifc.JOINT_STATES, rec("state"), ifc.CONTROL_QOS, raw=True)
+        self.sub_cmd = n.create_subscription(JointState, ifc.JOINT_COMMAND, rec("cmd"), ifc.CONTROL_QOS, raw=True)
         from std_srvs.srv import Trigger
 
         self.trigger = Trigger
         self.start = n.create_client(Trigger, ifc.PLANT_START)
-        n.create_subscription(MultiDOFJointTrajectory, ifc.CARTESIAN_SETPOINT, rec("cart"), ifc.CONTROL_QOS)
-        n.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, rec("joint"), ifc.CONTROL_QOS)
+        n.create_subscription(MultiDOFJointTrajectory, ifc.CARTESIAN_SETPOINT, rec("cart"), ifc.CONTROL_QOS, raw=True)
+        n.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, rec("joint"), ifc.CONTROL_QOS, raw=True)
+        self.spinner = LeanSpinner(SingleThreadedExecutor(), [n])
+        self.spinner.refresh()
+        self._next_pass = 0.0
 
     def start_plant(self) -> None:
         """Start a paused plant once this probe hears the plant and the controller."""
@@ -89,9 +102,11 @@ class _Probe:
             v.clear()
 
     def spin(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
+        if self.node.executor is not self.spinner.executor:  # wait_connected spun it on an executor of its own
+            self.spinner.executor.add_node(self.node)
         end = time.monotonic() + seconds
-        while time.monotonic() < end and not (until and until()):
-            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+        while (now := time.monotonic()) < end and not (until and until()):
+            self._next_pass = self.spinner.spin_once(now, min(self._next_pass, now + 0.05))
 
 
 def _pct(x: np.ndarray) -> str:
