@@ -89,6 +89,8 @@ from delta_description.ros.run import apply_realtime_priority, run_node
 from delta_kinematics import DeltaKinematics
 
 NODE_NAME = "trajectory_node"
+#: The one "joint" of a Cartesian set-point (delta_description.ros.convert.cartesian_setpoint_msg)
+SETPOINT_JOINT_NAME = "end_effector"
 #: a conveyor item's stamp may differ from the node's time by at most this much, s
 ITEM_STAMP_MAX_AGE_S = 60.0
 _PI = math.pi
@@ -293,8 +295,10 @@ class TrajectoryNode(Node):
             self._reject(self.requests, "timed target", str(exc))
             return
         goal, duration = p[0], offsets[0] * 1e-9
+        # "end_effector" is the joint name of the Cartesian set-point layout this message shares: a
+        # client that builds it like a set-point (no options) sends it; it is no option, not refused
         options = [name.strip().lower() for name in msg.joint_names]
-        unknown = [o for o in options if o != FASTEST]
+        unknown = [o for o in options if o not in (FASTEST, SETPOINT_JOINT_NAME, "")]
         if unknown:
             self.requests += 1
             self._reject(self.requests, f"target {goal.tolist()}", f"unknown goal option(s) {unknown} in joint_names; "
