@@ -237,23 +237,20 @@ def serve_bag(bag: Path, settings: ViewSettings, rate: float = 1.0, loop: bool =
 
 
 def _feed(state: Any, topic: str, data: bytes) -> None:
-    """Joint states and set-points of the bag into the view state (CDR, decoded with rclpy)."""
+    """Joint states and set-points of the bag into the view state (from their CDR bytes:
+    :mod:`delta_description.ros.cdr`, rclpy for the status line)."""
     from rclpy.serialization import deserialize_message
 
     from delta_description.errors import DeltaError
     from delta_description.ros import interfaces as ifc
-    from delta_description.ros.convert import cartesian_setpoint_arrays, joint_state_arrays
+    from delta_description.ros.cdr import decode_cartesian_setpoint, decode_joint_state
 
     try:
         if topic == ifc.JOINT_STATES:
-            from sensor_msgs.msg import JointState
-
-            stamp, theta, _, _ = joint_state_arrays(deserialize_message(data, JointState), need="p")
+            stamp, theta, _, _ = decode_joint_state(data, need="p")
             state.measured(theta, stamp)
         elif topic == ifc.CARTESIAN_SETPOINT:
-            from trajectory_msgs.msg import MultiDOFJointTrajectory
-
-            t0, offsets, p, _, _ = cartesian_setpoint_arrays(deserialize_message(data, MultiDOFJointTrajectory))
+            t0, offsets, p, _, _ = decode_cartesian_setpoint(data)
             state.desired([int(t0 + o) for o in offsets], p)
         elif topic == ifc.MOTION_STATUS:
             from std_msgs.msg import String

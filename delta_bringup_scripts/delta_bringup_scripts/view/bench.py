@@ -6,8 +6,9 @@ the node Foxglove client of tests/js, decoding one message per topic and second,
 what Foxglove subscribes with the shipped layout, every tab open (``--client layout``, default:
 :func:`~.layout.watched_topics`), to every channel (``--client all``, the worst case) or no client
 (``--client none``)), each ``--phase`` s of wall time after ``--warmup`` s. Per phase: simulated
-steps per wall second (``/clock`` advance / dt), and with the view the scene frames it drew, the
-messages it forwarded per second and the scene messages the client received per second. The view's
+steps per wall second (``/clock`` advance / dt), and with the view the CPU the view and the client
+used in the window (% of one core, from ``/proc``), the scene frames it drew, the messages it
+forwarded per second and the scene messages the client received per second. The view's
 own start-up is outside the measured windows.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -50,6 +52,17 @@ def _wait_line(lines: list[str], pattern: str, timeout_s: float, proc: subproces
     raise RuntimeError(f"no line matching {pattern!r} within {timeout_s:g} s: {''.join(lines[-10:])}")
 
 
+def _cpu_s(proc: subprocess.Popen[str] | None) -> float:
+    """CPU time (user + system, every thread) of a running child process, s (Linux ``/proc``)."""
+    if proc is None:
+        return 0.0
+    try:
+        fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="delta bench view", description=__doc__.split("\n\n")[0])
     parser.add_argument("--pairs", type=int, default=3, help="phase pairs (without, with the view; default 3)")
@@ -58,6 +71,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--client", choices=("layout", "all", "none"), default="layout",
                         help="what the Foxglove client subscribes: the shipped layout's topics (default), every "
                              "channel, or no client at all")
+    parser.add_argument("--poll-ms", type=float, default=None, metavar="MS",
+                        help="the view's --poll-ms (default: the view's own)")
     args = parser.parse_args(argv)
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -104,7 +119,9 @@ def main(argv: list[str]) -> int:
                 view_lines: list[str] = []
                 client_lines: list[str] = []
                 if with_view:
-                    view = subprocess.Popen([sys.executable, "-m", "delta_bringup_scripts.view.node", "--port", "0"],
+                    poll = [] if args.poll_ms is None else ["--poll-ms", str(args.poll_ms)]
+                    view = subprocess.Popen([sys.executable, "-m", "delta_bringup_scripts.view.node", "--port", "0",
+                                             *poll],
                                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
                     _reader(view, view_lines)
                     port = _wait_line(view_lines, r"serving ws://127\.0\.0\.1:(\d+)", 30, view).group(1)
@@ -117,11 +134,15 @@ def main(argv: list[str]) -> int:
                         client.stdin.write(json.dumps({"op": "subscribe", "topics": topics, "every_ms": 1000}) + "\n")
                         client.stdin.flush()
                 spin_for(args.warmup)
-                c0, t0 = clock["ns"], time.monotonic()
+                c0, t0, v0, k0 = clock["ns"], time.monotonic(), _cpu_s(view), _cpu_s(client)
                 spin_for(args.phase)
-                c1, t1 = clock["ns"], time.monotonic()
+                c1, t1, v1, k1 = clock["ns"], time.monotonic(), _cpu_s(view), _cpu_s(client)
                 row: dict[str, Any] = {"pair": pair + 1, "view": with_view,
                                        "steps_per_s": (c1 - c0) / 1e6 / (t1 - t0)}  # 1 kHz: 1 step per ms
+                if view is not None:
+                    row["view_cpu_pct"] = 100 * (v1 - v0) / (t1 - t0)
+                if client is not None:
+                    row["client_cpu_pct"] = 100 * (k1 - k0) / (t1 - t0)
                 if client is not None and client.stdin is not None:
                     client.stdin.write(json.dumps({"op": "counts"}) + "\n")
                     client.stdin.flush()

@@ -32,8 +32,11 @@ of ``delta target``; a refused request is a server status message of level error
 CDR) send that motion. The trajectory node's own rejections are also shown as status messages.
 
 Cost and slow clients: one thread, one wait set of the raw subscriptions (no executor), messages
-taken in batches; only watched topics subscribed; the control streams are subscribed best effort
-(the suite's publishers never wait for the view); a frame that falls behind is skipped, not made
+taken in batches, at most every ``poll_s`` (10 ms: one wake-up of the view per period instead of one
+per message, the keep-last queues of ``DEPTH`` hold them meanwhile); only watched topics subscribed;
+joint states and set-point chunks read from their CDR bytes by :mod:`delta_description.ros.cdr` (no
+Python message built); the control streams are subscribed best effort (the suite's publishers never
+wait for the view); a frame that falls behind is skipped, not made
 up; each client has a backlog of ``backlog`` messages in the SDK, the oldest dropped when it is
 full (``docs/benchmarks.md``, view).
 """
@@ -66,6 +69,7 @@ from delta_bringup_scripts.view.figure import robot_figure
 from delta_bringup_scripts.view.state import ViewState
 from delta_description import Robot, load_robot
 from delta_description.errors import DeltaError, InputError
+from delta_description.ros.cdr import decode_cartesian_setpoint, decode_joint_state
 
 NODE_NAME = "delta_view"
 #: Topics forwarded (glob patterns).
@@ -83,6 +87,9 @@ SERVICES: dict[str, str] = {f"/delta/view/{m.replace('-', '_')}": m for m in MOT
 DEPTH = 200
 #: At most this many messages taken from one subscription per wake-up.
 BATCH = 500
+#: Most points drawn per trail line (evenly thinned beyond, the newest kept: the set-points come at
+#: the control rate, up to 2,000 points a line; each costs the view a protobuf point at 5 Hz).
+TRAIL_POINTS = 500
 
 
 @dataclass(frozen=True)
@@ -98,6 +105,7 @@ class ViewSettings:
     workspace: bool = False
     backlog: int = 256
     markers: bool = True
+    poll_s: float = 0.01
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -111,6 +119,8 @@ class ViewSettings:
             raise InputError(f"trail length must be in [0.1, 600] s, got {self.trail_s!r}")
         if not 8 <= self.backlog <= 100_000:
             raise InputError(f"backlog must be in [8, 100000] messages, got {self.backlog}")
+        if not 0.0 <= self.poll_s <= 0.05:  # 50 ms of a 1 kHz topic, 50 messages: well within DEPTH
+            raise InputError(f"poll period must be in [0, 50] ms, got {self.poll_s * 1e3:g} ms")
 
 
 def ros2msg_schema(type_name: str) -> Schema:
@@ -348,10 +358,8 @@ class ViewNode(Node):
         if t == ifc.JOINT_STATES:
             self._latest_state, self._latest_state_recv = data, recv_ns
         elif t == ifc.CARTESIAN_SETPOINT:
-            from delta_description.ros.convert import cartesian_setpoint_arrays
-
             try:
-                t0, offsets, p, _, _ = cartesian_setpoint_arrays(deserialize_message(data, e.cls))
+                t0, offsets, p, _, _ = decode_cartesian_setpoint(data)
             except DeltaError:
                 return
             self.state.desired([int(t0 + o) for o in offsets], p)
@@ -401,13 +409,10 @@ class ViewNode(Node):
     def draw(self, now_ns: int, trails: bool) -> bool:
         """Draw the newest joint state (scene, transforms, markers; the trails if ``trails``), each only
         if someone watches it. Returns whether a frame was drawn."""
-        from delta_description.ros.convert import joint_state_arrays
-
         if self._latest_state is None:
             return False
-        e = self._by_topic["/delta/joint_states"]
         try:
-            stamp, theta, _, _ = joint_state_arrays(deserialize_message(self._latest_state, e.cls), need="p")
+            stamp, theta, _, _ = decode_joint_state(self._latest_state, need="p")
         except DeltaError:
             return False
         self.state.measured(theta, stamp)
@@ -426,7 +431,7 @@ class ViewNode(Node):
             if tf:
                 self.tf_channel.log(sc.frame_transforms(self.robot, th, stamp_ns=now_ns), log_time=now_ns)
             if trails:
-                desired, measured = self.state.trails()
+                desired, measured = (_thin(a, TRAIL_POINTS) for a in self.state.trails())
                 self.trails_channel.log(sc.trails_update(stamp_ns=now_ns, desired_trail=desired,
                                                          measured_trail=measured), log_time=now_ns)
             if markers and self.pub_markers is not None:
@@ -447,7 +452,8 @@ class ViewNode(Node):
         next_frame, next_rescan, next_describe = now, now + 1.0, now
         k = 0
         while not stop():
-            self._wait(min(0.05, max(0.0, next_frame - time.monotonic())))
+            woke = time.monotonic()
+            self._wait(min(0.05, max(0.0, next_frame - woke)))
             self._handle_inbox()
             now = time.monotonic()
             if now >= next_frame:
@@ -464,10 +470,22 @@ class ViewNode(Node):
             if now >= next_rescan:
                 next_rescan = now + 1.0
                 self.rescan()
+            # the rest of the poll period off the CPU (not past the next frame): messages wait in the queues
+            rest = min(self.settings.poll_s - (time.monotonic() - woke), next_frame - time.monotonic())
+            if rest > 0:
+                time.sleep(rest)
 
     def close(self) -> None:
         self.server.stop()
         self.destroy_node()
+
+
+def _thin(points: Any, most: int) -> Any:
+    """Every k-th row of ``points`` (None stays None) so at most ``most`` remain, the last one kept."""
+    if points is None or len(points) <= most:
+        return points
+    k = -(-len(points) // most)
+    return points[::-1][::k][::-1]
 
 
 def _msg(type_name: str) -> Any:
@@ -496,12 +514,16 @@ def add_view_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backlog", type=int, default=d.backlog, metavar="N",
                         help=f"messages queued per client before the oldest is dropped (default {d.backlog})")
     parser.add_argument("--no-markers", action="store_true", help=f"do not offer {MARKERS_TOPIC} (RViz)")
+    parser.add_argument("--poll-ms", type=float, default=d.poll_s * 1e3, metavar="MS",
+                        help=f"take messages at most every MS ms, in batches (default {d.poll_s * 1e3:g}; 0 = "
+                             "at every message)")
 
 
 def settings_from(args: argparse.Namespace) -> ViewSettings:
     return ViewSettings(robot=args.robot or "thesis_delta", host=args.host, port=args.port,
                         scene_rate_hz=args.scene_rate, trail_rate_hz=min(5.0, args.scene_rate), trail_s=args.trail,
-                        workspace=args.workspace, backlog=args.backlog, markers=not args.no_markers)
+                        workspace=args.workspace, backlog=args.backlog, markers=not args.no_markers,
+                        poll_s=args.poll_ms * 1e-3)
 
 
 def serve_live(settings: ViewSettings, label: str = "delta view") -> int:
