@@ -72,11 +72,16 @@ class SuiteConfig:
     #: The bringup drives the plant node's lifecycle (configure, activate) and prints it; False:
     #: the plant configures and activates itself at start-up (``autostart``).
     managed: bool = False
+    #: A gain file (``delta tune``) for the controller node ('' = the controller's defaults).
+    gains_file: str = ""
 
     def __post_init__(self) -> None:
         if self.controller_in_loop and self.time_mode != "realtime":
             raise DeltaError("the controller runs inside the plant loop in realtime mode only; lockstep runs the "
                              f"controller node (time_mode = {self.time_mode!r})")
+        if self.controller_in_loop and self.gains_file:
+            raise DeltaError(f"a gain file ({self.gains_file}) is read by the controller node; the controller in the "
+                             "plant loop takes its defaults: add --controller-node")
         if self.controller_in_loop and self.scenario:
             raise DeltaError(f"scenario {self.scenario!r} plays with the controller node: drop the in-loop "
                              "controller (delta sim --controller-node)")
@@ -110,7 +115,8 @@ def suite_parameters(cfg: SuiteConfig) -> dict[str, dict[str, Any]]:
     start_list = [float(x) for x in start]
     common = {"robot": cfg.robot, "time_mode": cfg.time_mode, "rate_hz": float(cfg.rate_hz)}
     ctrl = {**common, "controller": cfg.controller, "actuation": actuation, "model_error": float(cfg.model_error),
-            "initial_position_rad": start_list, "scenario": cfg.scenario, "scenario_short": cfg.scenario_short}
+            "initial_position_rad": start_list, "scenario": cfg.scenario, "scenario_short": cfg.scenario_short,
+            **({"gains_file": cfg.gains_file} if cfg.gains_file else {})}
     from delta_description.ros.params import load_defaults
 
     full_ctrl = {**load_defaults("delta_control", CONTROLLER.name), **ctrl}

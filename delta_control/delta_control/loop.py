@@ -33,7 +33,8 @@ def build_controller(p: dict[str, Any], dt: float) -> tuple[Controller, Any]:
     ``delta run`` builds it (:func:`delta_control.scenarios.make_controller`).
 
     ``p`` needs ``robot``, ``model_error``, ``controller``, ``actuation``, ``scenario``,
-    ``scenario_short``, ``initial_position_rad`` and ``pid_preset`` (see the controller node).
+    ``scenario_short``, ``initial_position_rad`` and ``pid_preset``, optionally ``gains_file`` (see the
+    controller node).
     """
     from delta_control.scenarios import SCENARIOS, ScenarioSetup, make_controller
     from delta_control.trajectory import StepJointReference
@@ -49,7 +50,16 @@ def build_controller(p: dict[str, Any], dt: float) -> tuple[Controller, Any]:
         q0 = np.asarray(p["initial_position_rad"], dtype=np.float64)
         setup = ScenarioSetup(StepJointReference(q0, q0, 0.0, 1.0), q0, (0.0, 0.0), mode=p["actuation"],
                               pid_preset=p["pid_preset"])
-    return make_controller(p["controller"], model_robot, dt, p["actuation"], setup), setup
+    options = None
+    if p.get("gains_file"):
+        from delta_control.controllers.gain_file import load_gain_file
+
+        gf = load_gain_file(p["gains_file"])
+        if gf.controller != p["controller"]:
+            raise ParameterError(f"parameter 'gains_file' = {p['gains_file']!r} holds {gf.controller} gains, but the "
+                                 f"controller is {p['controller']}")
+        options = dict(gf.gains)
+    return make_controller(p["controller"], model_robot, dt, p["actuation"], setup, options), setup
 
 
 def preview_steps_needed(controller: Controller) -> int:

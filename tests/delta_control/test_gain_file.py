@@ -33,3 +33,23 @@ def test_round_trip_keeps_the_gains(tmp_path: Path) -> None:
 def test_bad_gain_files_are_refused(text: str, match: str) -> None:
     with pytest.raises(ParameterError, match=match):
         parse_gain_file(text, "g.yaml")
+
+
+def test_the_controller_node_builds_its_controller_from_a_gain_file(tmp_path: Path) -> None:
+    """The ROS path (controller node parameters -> delta_control.loop.build_controller) loads the
+    file as `delta run --gains` does; a file for another controller is refused, naming both."""
+    import numpy as np
+
+    from delta_control.loop import build_controller
+    from delta_description.ros.params import load_defaults
+
+    path = tmp_path / "ctc.yaml"
+    path.write_text(GainFile("ctc", {"kp": 900.0, "kd": 60.0}).to_yaml(), encoding="utf-8")
+    p = {**load_defaults("delta_control", "controller_node"), "controller": "ctc", "actuation": "torque",
+         "robot": "thesis_delta", "model_error": 0.0, "scenario": "", "scenario_short": False,
+         "initial_position_rad": [0.5, 0.5, 0.5], "gains_file": str(path)}
+    controller, _ = build_controller(p, 1e-3)
+    np.testing.assert_array_equal(controller.kp, [900.0] * 3)
+    np.testing.assert_array_equal(controller.kd, [60.0] * 3)
+    with pytest.raises(ParameterError, match=r"holds ctc gains, but the controller is pid"):
+        build_controller({**p, "controller": "pid"}, 1e-3)

@@ -58,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "docs/benchmarks.md)")
     parser.add_argument("--actuation", choices=("torque", "motor"), default=None,
                         help="plant input: joint torque (default) or motor volts")
+    parser.add_argument("--gains", type=Path, default=None, metavar="FILE",
+                        help="the controller node's gains from a gain file (written by delta tune); realtime: "
+                             "with --controller-node")
     parser.add_argument("--scenario", default="", help="play a delta run scenario from t = 0 instead of serving goals")
     parser.add_argument("--short", action="store_true", help="the scenario's shortened version")
     parser.add_argument("--payload", type=float, default=0.0, metavar="KG", help="unmodelled payload on the plant")
@@ -110,7 +113,8 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
                        # a recorded simulation starts paused (the bag holds it from step 0)
                        start_paused=args.record is not None,
                        controller_in_loop=args.mode == "realtime" and not args.controller_node and not args.scenario,
-                       managed=not args.single_process)
+                       managed=not args.single_process,
+                       gains_file="" if args.gains is None else str(Path(args.gains).resolve()))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,5 +11,6 @@ controller_node:
     scenario: ""
     scenario_short: false
     pid_preset: thesis_table_5_6
+    gains_file: ""
     setpoint_timeout_s: 1.0
     state_timeout_s: 1.0

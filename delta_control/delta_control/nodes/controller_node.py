@@ -59,6 +59,8 @@ PARAMS = [
     ParamSpec("scenario_short", bool, "the scenario's shortened version"),
     ParamSpec("pid_preset", str, "PID gains (thesis tables)",
               choices=("thesis_table_5_3", "thesis_table_5_5", "thesis_table_5_6")),
+    ParamSpec("gains_file", str, "a gain file (written by delta tune) whose gains replace the controller's defaults "
+              "('' = none; it must name this node's controller)"),
     ParamSpec("setpoint_timeout_s", float, "wall time without a set-point before the controller holds, s",
               min=0.01, max=600.0),
     ParamSpec("state_timeout_s", float, "wall time without a joint state (after the first) before the plant "
