@@ -250,7 +250,8 @@ class PlantNode(LifecycleNode):
                                       cfg.max_steps, cfg.start_paused, now, cfg.clock_every_steps)
             self._timers.append(self.create_timer(min(cfg.resend_period_s, 0.05), self._lockstep_watchdog))
         elif self._hold is not None:
-            stepper = RealtimeStepper(backend, self._hold, cfg.command_timeout_s, self.loop, cfg.start_paused)
+            stepper = RealtimeStepper(backend, self._hold, cfg.command_timeout_s, self.loop, cfg.start_paused,
+                                      period_s=cfg.dt_ns * 1e-9)
             self._timers.append(self.create_timer(1.0 / cfg.rate_hz, self._realtime_tick))
         else:  # pragma: no cover - configure builds a hold law for every simulated backend
             return TransitionCallbackReturn.FAILURE

@@ -2,7 +2,14 @@
 
 Each :meth:`RealtimeStepper.tick` integrates the plant over the elapsed wall time (capped at
 0.2 s: a stalled VM can delay a tick by ~0.1 s) with the newest command, as hardware would, and
-publishes the new reading. The command is
+publishes the new reading. With a ``period_s`` (the plant node gives its control period) it does so
+in whole periods: ``n = round(owed / period)`` steps of exactly one period (at least one while the
+plant is not half a period ahead), the rest owed to the next tick: simulated time stays between
+half a period behind and one and a half ahead of the wall clock, and every tick gives a reading. Without, one step of
+the elapsed time: a tick 1.3 ms after the last at 1 kHz then costs the plant two 0.65 ms internal
+steps (its internal step is at most 1 ms), which made the next tick later still; in whole periods
+it costs one or two 1 ms steps, 1.3 on average (measured: 1 kHz asked, 690 Hz achieved before). The
+command is
 
 * with an in-loop controller: the one it computed for the previous reading (it answers each
   reading the moment it exists, so the command is ready at the next tick);
@@ -42,10 +49,16 @@ class RealtimeStepper:
         command_timeout_s: a command older than this makes the plant hold, s.
         loop: the in-loop controller, or ``None`` (commands come from the controller node).
         paused: start paused (publish the state, do not step, until :meth:`start`).
+        period_s: integrate in whole periods of this length, s (see the module docstring); None =
+            one step of the elapsed time per tick.
     """
 
     def __init__(self, plant: JointBackend, hold: HoldFunction, command_timeout_s: float,
-                 loop: InLoopController | None = None, paused: bool = False) -> None:
+                 loop: InLoopController | None = None, paused: bool = False, period_s: float | None = None) -> None:
+        if period_s is not None and not 0.0 < period_s <= MAX_TICK_S:
+            raise DeltaError(f"period_s must be in (0, {MAX_TICK_S}] s, got {period_s!r}")
+        self.period_s = period_s
+        self._owed_s = 0.0
         self.plant = plant
         self.hold = hold
         self.loop = loop
@@ -89,6 +102,15 @@ class RealtimeStepper:
             return out
         if self.fault is not None or dt <= 0.0:
             return out
+        if self.period_s is not None:  # whole periods, the rest owed to the next tick
+            self._owed_s = min(self._owed_s + dt, MAX_TICK_S)
+            n = round(self._owed_s / self.period_s)
+            if n < 1:  # an early tick: still one period (a reading per tick), unless the plant is
+                if self._owed_s <= -0.5 * self.period_s:  # already half a period ahead of the clock
+                    return out
+                n = 1
+            self._owed_s -= n * self.period_s
+            dt = n * self.period_s
         if self.loop is not None:
             if self.loop_command is None:  # none yet (start, or the controller refused): try now
                 self._loop_step(self.stamp_ns, self.sample, now_s, out)

@@ -8,6 +8,7 @@ import pytest
 
 from delta_control.loop import make_control_loop
 from delta_description import Robot
+from delta_description.errors import DeltaError
 from delta_sim.nodes.plant_config import PlantNodeConfig
 from delta_sim.nodes.plant_node import make_hold
 from delta_sim.plant import DeltaPlant
@@ -107,6 +108,34 @@ def test_realtime_integrates_the_elapsed_time_with_the_newest_command(thesis_rob
         assert out.publications[0].stamp_ns == round(b * 1e9) and out.publications[0].command is None
     out = st.tick(11.0, 0)  # a stalled machine: the step is capped
     assert out.publications[0].sample.time_s == pytest.approx(twin.read().time_s + MAX_TICK_S, abs=1e-12)
+
+
+def test_realtime_in_whole_periods_owes_the_rest_to_the_next_tick(thesis_robot: Robot) -> None:
+    """With a period, a tick integrates round(owed / period) whole periods (at least one unless the
+    plant is half a period ahead): late and early ticks average out, simulated time stays within
+    [-0.5, 1.5] periods of the wall clock, and each step is exactly what the plant does for n periods
+    (one 1 ms internal step each, not two 0.65 ms ones)."""
+    st, _ = _realtime(thesis_robot)
+    st.period_s = 1e-3
+    twin = _plant(thesis_robot, quantized=False)
+    tau = _gravity(thesis_robot) + 0.2
+    st.tick(10.0, 0)
+    st.on_command(tau, 10.0)
+    walls = [10.0013, 10.0021, 10.0029, 10.0049, 10.0052, 10.0054, 10.0076]
+    # owed (ms): 1.3 -> 1 (0.3 left), 1.1 -> 1, 0.9 -> 1 (-0.1), 1.9 -> 2 (-0.1), 0.2 -> still 1 (-0.8: an
+    # early tick gives a reading), -0.6 -> none (the plant is half a period ahead), 1.6 -> 2 (-0.4)
+    periods = [1, 1, 1, 2, 1, 0, 2]
+    for wall, n in zip(walls, periods, strict=True):
+        out = st.tick(wall, round(wall * 1e9))
+        if n == 0:
+            assert out.publications == []
+            continue
+        ref = twin.step(tau, n * 1e-3)
+        np.testing.assert_array_equal(out.publications[0].sample.position_rad, ref.position_rad)
+        lead = twin.read().time_s - (wall - 10.0)
+        assert -0.5e-3 - 1e-12 <= lead <= 1.5e-3 + 1e-12
+    with pytest.raises(DeltaError, match=r"period_s must be in \(0, 0.2\] s, got 0.0"):
+        RealtimeStepper(twin, make_hold(thesis_robot, PlantNodeConfig(time_mode="realtime")), 0.1, period_s=0.0)
 
 
 def test_realtime_holds_when_commands_stop(thesis_robot: Robot) -> None:
