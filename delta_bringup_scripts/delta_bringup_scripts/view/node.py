@@ -44,6 +44,7 @@ full (``docs/benchmarks.md``, view).
 from __future__ import annotations
 
 import argparse
+import os
 import queue
 import signal
 import sys
@@ -106,6 +107,9 @@ class ViewSettings:
     backlog: int = 256
     markers: bool = True
     poll_s: float = 0.01
+    #: lower the view's CPU priority by this much (``os.nice``): on a busy machine the robot's loop
+    #: (plant, controller) goes first and the view takes what is left; 0 = leave it
+    nice: int = 10
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -121,6 +125,8 @@ class ViewSettings:
             raise InputError(f"backlog must be in [8, 100000] messages, got {self.backlog}")
         if not 0.0 <= self.poll_s <= 0.05:  # 50 ms of a 1 kHz topic, 50 messages: well within DEPTH
             raise InputError(f"poll period must be in [0, 50] ms, got {self.poll_s * 1e3:g} ms")
+        if not 0 <= self.nice <= 19:
+            raise InputError(f"nice must be in [0, 19] (a lower CPU priority), got {self.nice}")
 
 
 def ros2msg_schema(type_name: str) -> Schema:
@@ -517,13 +523,16 @@ def add_view_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--poll-ms", type=float, default=d.poll_s * 1e3, metavar="MS",
                         help=f"take messages at most every MS ms, in batches (default {d.poll_s * 1e3:g}; 0 = "
                              "at every message)")
+    parser.add_argument("--nice", type=int, default=d.nice, metavar="N",
+                        help=f"lower the view's CPU priority by N (default {d.nice}: the robot's loop goes first on a "
+                             "busy machine; 0 = leave it)")
 
 
 def settings_from(args: argparse.Namespace) -> ViewSettings:
     return ViewSettings(robot=args.robot or "thesis_delta", host=args.host, port=args.port,
                         scene_rate_hz=args.scene_rate, trail_rate_hz=min(5.0, args.scene_rate), trail_s=args.trail,
                         workspace=args.workspace, backlog=args.backlog, markers=not args.no_markers,
-                        poll_s=args.poll_ms * 1e-3)
+                        poll_s=args.poll_ms * 1e-3, nice=args.nice)
 
 
 def serve_live(settings: ViewSettings, label: str = "delta view") -> int:
@@ -535,6 +544,8 @@ def serve_live(settings: ViewSettings, label: str = "delta view") -> int:
     saved: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
         saved = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    if settings.nice:
+        os.nice(settings.nice)  # this process only: the suite's nodes keep their priority
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node: ViewNode | None = None
     try:
