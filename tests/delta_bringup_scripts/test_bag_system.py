@@ -303,8 +303,12 @@ def test_analyze_cli_writes_json_and_plots(scenario_bag: Path, tmp_path: Path, r
 
 def test_replay_republishes_with_recorded_timing(scenario_bag: Path, tmp_path: Path, ros_env: dict[str, str]) -> None:
     bag = read_bag(scenario_bag, ["/delta/joint_states"])
-    recorded = [(bag.decode(m), m.log_time_ns) for m in bag.messages][:400]
-    n = len(recorded)
+    everything = [(bag.decode(m), m.log_time_ns) for m in bag.messages]
+    # The first second of the recording (at least 400 messages): a span long enough to measure the
+    # replayed timing well beyond its tolerance, whatever the lockstep speed was when it was recorded
+    # (400 messages were 1.6 s at 0.25x real time, 0.49 s at 0.8x).
+    n = max(400, sum(1 for _, t in everything if t - everything[0][1] <= 1_000_000_000))
+    recorded = everything[:n]
     # The whole topic is replayed; the first n messages received are compared with the bag's first n.
     out, ready = tmp_path / "got.json", tmp_path / "sub.ready"
     sub = subprocess.Popen([PY, "-c", SUBSCRIBER, str(n), str(out), str(ready)], env=ros_env)
