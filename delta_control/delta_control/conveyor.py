@@ -80,9 +80,7 @@ def belt_velocity(direction: Any, speed_m_s: float, robot: Robot) -> FloatArray:
     if speed > limit:
         raise ParameterError(f"belt speed {speed:g} m/s exceeds the limit {limit:g} m/s ({MAX_BELT_SPEED_FRACTION:g} x "
                              f"limits.cartesian_speed_max_m_s = {robot.limits.cartesian_speed_max_m_s:g} m/s)")
-    d = as_vector3(direction, "belt direction")
-    if not np.isfinite(d).all():
-        raise ParameterError(f"belt direction {d.tolist()} is not finite")
+    d = as_vector3(direction, "belt direction")  # refuses NaN / inf, naming them
     n = float(np.linalg.norm(d))
     if n == 0.0 or abs(d[2]) > 1e-9 * n:
         raise ParameterError(f"belt direction {d.tolist()} must be horizontal and non-zero (z component 0)")
@@ -136,9 +134,7 @@ class Item:
     t_s: float
 
     def __post_init__(self) -> None:
-        p = as_vector3(self.position, f"item {self.index} position")
-        if not np.isfinite(p).all():
-            raise InputError(f"item {self.index} position {p.tolist()} m is not finite")
+        p = as_vector3(self.position, f"item {self.index} position")  # refuses NaN / inf, naming them
         t = float(self.t_s)
         if not math.isfinite(t):
             raise InputError(f"item {self.index} time {self.t_s!r} s is not finite")
@@ -309,9 +305,7 @@ class ConveyorPicker:
                  dynamics: Any | None = None) -> None:
         self.robot, self.kinematics, self.settings, self.dynamics = robot, kinematics, settings, dynamics
         self.dt = check_positive("dt", dt)
-        v = as_vector3(velocity, "belt velocity")
-        if not np.isfinite(v).all():
-            raise ParameterError(f"belt velocity {v.tolist()} m/s is not finite")
+        v = as_vector3(velocity, "belt velocity")  # refuses NaN / inf, naming them
         self.velocity = belt_velocity(v, float(np.linalg.norm(v)), robot) if np.any(v) else np.zeros(3)
         self.online = OnlinePlanner(robot, kinematics, self.dt, dynamics,
                                     OnlineSettings(limit_fraction=settings.limit_fraction))

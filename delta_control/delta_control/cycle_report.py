@@ -202,15 +202,9 @@ def section(data: dict[str, Any]) -> str:
 def replace_section(markdown: str, new_section: str) -> str:
     """``markdown`` with the fastest subsection replaced by ``new_section`` (or inserted before
     section 6, when it has none yet)."""
-    if BEGIN in markdown and END in markdown:
-        head, rest = markdown.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-        return head + new_section.rstrip("\n") + tail
-    marker = "\n## 6."
-    if marker in markdown:
-        head, tail = markdown.split(marker, 1)
-        return head.rstrip("\n") + "\n\n" + new_section + marker + tail
-    return markdown.rstrip("\n") + "\n\n" + new_section
+    from delta_control.report import replace_marked_section
+
+    return replace_marked_section(markdown, new_section, BEGIN, END, "\n## 6.")
 
 
 __all__ = ["BEGIN", "END", "replace_section", "run_fastest", "section"]

@@ -19,6 +19,20 @@ from delta_control.plots import plot_cartesian, plot_joint_error, plot_step_comp
 from delta_control.scenarios import ScenarioResult, run_scenario
 from delta_description import load_robot
 
+
+def replace_marked_section(markdown: str, new_section: str, begin: str, end: str, before: str,
+                           last: bool = False) -> str:
+    """``markdown`` with the part from ``begin`` to ``end`` replaced by ``new_section``; when it has
+    none yet, inserted before the first (``last``: the last) ``before``, or appended."""
+    if begin in markdown and end in markdown:
+        head, rest = markdown.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        return head + new_section.rstrip("\n") + tail
+    if before in markdown:
+        head, tail = markdown.rsplit(before, 1) if last else markdown.split(before, 1)
+        return head.rstrip("\n") + "\n\n" + new_section + before + tail
+    return markdown.rstrip("\n") + "\n\n" + new_section
+
 CONTROLLER_LABEL = {"pid": "PID (thesis gains)", "pdg": "PD + gravity", "ctc": "computed torque", "mpc": "MPC"}
 
 

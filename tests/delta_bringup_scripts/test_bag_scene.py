@@ -104,7 +104,9 @@ def test_scene_frames_follow_the_joint_states(tmp_path: Path) -> None:
     assert [x.ns for x in last] == [TRAIL_NAMESPACE] * 2
     desired, measured = (np.array([[p.x, p.y, p.z] for p in x.points]) for x in last)
     assert last[MEASURED_ID].type == 4 and len(measured) >= 20  # LINE_STRIP of the drawn tool positions (~25)
-    for trail in (desired, measured):  # every trail point on the circle (10 s trails: the whole run)
+    # every trail point on the circle (10 s trails: the whole run); 1e-12 m: IK then FK of doubles
+    # (the round trip is ~1e-16 m here), not a physical tolerance
+    for trail in (desired, measured):
         np.testing.assert_allclose(np.hypot(trail[:, 0], trail[:, 1]), 0.05, atol=1e-12)
     assert len(desired) <= SceneSettings().trail_points
 

@@ -37,7 +37,7 @@ import yaml
 
 from delta_bringup_scripts.bag.reader import mcap_file
 from delta_bringup_scripts.bag.schema import message_type
-from delta_bringup_scripts.bag.writer import bag_metadata, dump_yaml, qos_yaml, write_metadata_yaml
+from delta_bringup_scripts.bag.writer import _Topic, bag_metadata, dump_yaml, qos_yaml, write_metadata_yaml
 from delta_description.errors import InputError
 
 #: The 8 bytes an MCAP file starts and ends with.
@@ -148,16 +148,6 @@ class ReindexResult:
             ([str(self.metadata_yaml)] if self.metadata_yaml is not None else [])
         what = f"wrote {' and '.join(wrote)}" if wrote else "nothing to write"
         return "\n".join([head, *self.notes, what])
-
-
-@dataclass
-class _Topic:
-    name: str
-    type_name: str
-    type_hash: str
-    qos: list[dict[str, Any]]
-    channel_id: int
-    count: int = 0
 
 
 class _Copy:

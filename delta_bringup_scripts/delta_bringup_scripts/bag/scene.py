@@ -39,13 +39,12 @@ from delta_bringup_scripts.bag.reader import Bag, BagMessage, read_bag
 from delta_bringup_scripts.bag.reindex import ExtraTopic, ReindexResult, rewrite
 from delta_bringup_scripts.bag.writer import qos_profile_dict
 from delta_description.errors import DeltaError, InputError
+from delta_description.ros import interfaces as ifc
 
 ROBOT_MARKERS = "/delta/robot_markers"
 ROBOT_TRAILS = "/delta/robot_trails"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
-JOINT_STATES = "/delta/joint_states"
-CARTESIAN_SETPOINT = "/delta/cartesian_setpoint"
-MOTION_STATUS = "/delta/motion_status"
+JOINT_STATES, CARTESIAN_SETPOINT, MOTION_STATUS = ifc.JOINT_STATES, ifc.CARTESIAN_SETPOINT, ifc.MOTION_STATUS
 #: Marker namespace of the trails (the robot's is ``delta``, :mod:`~delta_bringup_scripts.view.markers`).
 TRAIL_NAMESPACE = "delta_trails"
 #: Marker ids of the trails.

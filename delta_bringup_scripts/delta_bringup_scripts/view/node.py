@@ -233,12 +233,13 @@ class ViewNode(Node):
         self.description_channel = Channel(DESCRIPTION_TOPIC, schema=ros2msg_schema("std_msgs/msg/String"),
                                            message_encoding="cdr", context=ctx)
         self._description_cdr = serialize_message(String(data=self.urdf))
-        self.pub_target = self.create_publisher(_msg("geometry_msgs/msg/Point"), ifc.TARGET, ifc.GOAL_QOS)
+        self.pub_target = self.create_publisher(message_class("geometry_msgs/msg/Point"), ifc.TARGET, ifc.GOAL_QOS)
         self.pub_motion = self.create_publisher(String, ifc.MOTION, ifc.GOAL_QOS)
         self.pub_status = self.create_publisher(String, ifc.MOTION_STATUS, ifc.LATCHED_QOS)
         self.pub_markers = None
         if settings.markers:
-            self.pub_markers = self.create_publisher(_msg("visualization_msgs/msg/MarkerArray"), MARKERS_TOPIC, 10)
+            markers = message_class("visualization_msgs/msg/MarkerArray")
+            self.pub_markers = self.create_publisher(markers, MARKERS_TOPIC, 10)
         self._known = {topic: (type_name, _qos(kind)) for topic, (type_name, kind) in known_topics().items()
                        if selected(topic, FORWARDED)}
         for topic in sorted(INPUTS):
@@ -492,10 +493,6 @@ def _thin(points: Any, most: int) -> Any:
         return points
     k = -(-len(points) // most)
     return points[::-1][::k][::-1]
-
-
-def _msg(type_name: str) -> Any:
-    return message_class(type_name)
 
 
 _TRIGGER_SCHEMA = foxglove.ServiceSchema(

@@ -89,8 +89,6 @@ from delta_description.ros.run import apply_realtime_priority, run_node
 from delta_kinematics import DeltaKinematics
 
 NODE_NAME = "trajectory_node"
-#: The one "joint" of a Cartesian set-point (delta_description.ros.convert.cartesian_setpoint_msg)
-SETPOINT_JOINT_NAME = "end_effector"
 #: a conveyor item's stamp may differ from the node's time by at most this much, s
 ITEM_STAMP_MAX_AGE_S = 60.0
 _PI = math.pi
@@ -298,7 +296,7 @@ class TrajectoryNode(Node):
         # "end_effector" is the joint name of the Cartesian set-point layout this message shares: a
         # client that builds it like a set-point (no options) sends it; it is no option, not refused
         options = [name.strip().lower() for name in msg.joint_names]
-        unknown = [o for o in options if o not in (FASTEST, SETPOINT_JOINT_NAME, "")]
+        unknown = [o for o in options if o not in (FASTEST, ifc.EE_JOINT_NAME, "")]
         if unknown:
             self.requests += 1
             self._reject(self.requests, f"target {goal.tolist()}", f"unknown goal option(s) {unknown} in joint_names; "

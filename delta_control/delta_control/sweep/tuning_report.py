@@ -150,15 +150,9 @@ def section(data: dict[str, Any]) -> str:
 def replace_section(markdown: str, new_section: str) -> str:
     """``markdown`` with its tuning section replaced by ``new_section`` (appended before the
     report's closing line, or at the end, when it has none yet)."""
-    if BEGIN in markdown and END in markdown:
-        head, rest = markdown.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-        return head + new_section.rstrip("\n") + tail
-    marker = "\n_Report generated in"
-    if marker in markdown:
-        head, tail = markdown.rsplit(marker, 1)
-        return head.rstrip("\n") + "\n\n" + new_section + marker + tail
-    return markdown.rstrip("\n") + "\n\n" + new_section
+    from delta_control.report import replace_marked_section
+
+    return replace_marked_section(markdown, new_section, BEGIN, END, "\n_Report generated in", last=True)
 
 
 __all__ = ["BEGIN", "CASES", "END", "VARIANTS", "replace_section", "run_tuning", "section"]

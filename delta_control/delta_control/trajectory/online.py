@@ -56,9 +56,7 @@ class CartesianState:
 
     def __post_init__(self) -> None:
         for name in ("position", "velocity", "acceleration"):
-            v = as_vector3(getattr(self, name), f"state {name}")
-            if not np.isfinite(v).all():
-                raise InputError(f"state {name} = {v.tolist()} is not finite")
+            v = as_vector3(getattr(self, name), f"state {name}")  # refuses NaN / inf, naming them
             object.__setattr__(self, name, v)
 
     @classmethod

@@ -26,6 +26,7 @@ import numpy as np
 from delta_description.errors import InputError
 from delta_description.robot import JOINT_NAMES
 from delta_description.ros.convert import FloatArray, joint_state_arrays
+from delta_description.ros.interfaces import BASE_FRAME, EE_JOINT_NAME
 
 NS = 1_000_000_000
 #: CDR encapsulation header: XCDR1, little endian.
@@ -79,13 +80,18 @@ _STAMP = struct.Struct("<iI")
 _MAX_NS = 2**31 * NS
 
 
+def _stamp(t_ns: int) -> bytes:
+    """The CDR header and ``builtin_interfaces/Time`` of ``t_ns`` (refused outside its int32 seconds)."""
+    if not 0 <= t_ns < _MAX_NS:
+        raise InputError(f"time must be in [0, {_MAX_NS}) ns (builtin_interfaces/Time), got {t_ns}")
+    return _ENCAPSULATION + _STAMP.pack(t_ns // NS, t_ns % NS)
+
+
 def encode_joint_state(t_ns: int, position: FloatArray | None = None, velocity: FloatArray | None = None,
                        effort: FloatArray | None = None) -> bytes:
     """CDR bytes of the JointState :func:`delta_description.ros.convert.joint_state_msg` builds
     (stamp ``t_ns`` >= 0, the three shoulders' names, omitted fields empty). Values are not
     checked (the caller's own state): shapes must be (3,)."""
-    if not 0 <= t_ns < _MAX_NS:
-        raise InputError(f"time must be in [0, {_MAX_NS}) ns (builtin_interfaces/Time), got {t_ns}")
     fields = (position, velocity, effort)
     present = (position is not None, velocity is not None, effort is not None)
     args: list[float | int] = []
@@ -95,7 +101,7 @@ def encode_joint_state(t_ns: int, position: FloatArray | None = None, velocity: 
         else:
             a, b, c = f
             args += (3, float(a), float(b), float(c))
-    return b"".join((_ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), _BLOCK, _LAYOUTS[present].pack(*args)))
+    return b"".join((_stamp(t_ns), _BLOCK, _LAYOUTS[present].pack(*args)))
 
 
 def decode_joint_state(data: bytes, *, need: str = "pve") -> tuple[int, FloatArray, FloatArray, FloatArray]:
@@ -168,8 +174,8 @@ def _decode_slow(data: bytes, need: str) -> tuple[int, FloatArray, FloatArray, F
 
 def _points_format(n: int, start: int, point: tuple[tuple[str, int], ...]) -> str:
     """A struct format for ``n`` points from data offset ``start``; ``point`` lists the fields of
-    one point: ("I", 0) a uint32 sequence length or int32/uint32 pair, ("d", k) k doubles
-    (8-aligned when k > 0)."""
+    one point: ("I", k) k 4-byte words (a sequence length, a duration's sec/nanosec), ("d", k) k
+    doubles (8-aligned when k > 0)."""
     fmt, off = ["<"], start
     for _ in range(n):
         for kind, k in point:
@@ -202,9 +208,7 @@ class _ChunkCodec:
         return s
 
     def encode(self, t_ns: int, rows: list[float | int], n: int) -> bytes:
-        if not 0 <= t_ns < _MAX_NS:
-            raise InputError(f"time must be in [0, {_MAX_NS}) ns (builtin_interfaces/Time), got {t_ns}")
-        return b"".join((_ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), self.block, struct.pack("<I", n),
+        return b"".join((_stamp(t_ns), self.block, struct.pack("<I", n),
                          self.struct(n).pack(*rows)))
 
     def values(self, data: bytes, width: int) -> tuple[int, np.ndarray] | None:
@@ -242,7 +246,7 @@ _JOINT = _ChunkCodec(_block("", tuple(JOINT_NAMES)),
 _JOINT_WIDTH = 15
 # MultiDOFJointTrajectoryPoint: one Transform (translation, rotation x y z w), one Twist velocity, one
 # Twist acceleration (linear, angular), time_from_start
-_CART = _ChunkCodec(_block("base_link", ("end_effector",)),
+_CART = _ChunkCodec(_block(BASE_FRAME, (EE_JOINT_NAME,)),
                     (("I", 1), ("d", 7), ("I", 1), ("d", 6), ("I", 1), ("d", 6), ("I", 2)))
 _CART_WIDTH = 24
 
@@ -327,15 +331,13 @@ _POINT_BLOCKS: dict[str, tuple[bytes, struct.Struct]] = {}
 
 def encode_point_stamped(t_ns: int, point: FloatArray, frame_id: str) -> bytes:
     """CDR bytes of :func:`delta_description.ros.convert.point_stamped_msg` (same arguments)."""
-    if not 0 <= t_ns < _MAX_NS:
-        raise InputError(f"time must be in [0, {_MAX_NS}) ns (builtin_interfaces/Time), got {t_ns}")
     cached = _POINT_BLOCKS.get(frame_id)
     if cached is None:
         block, off = _string(frame_id, 8)
         cached = _POINT_BLOCKS[frame_id] = (block, struct.Struct("<" + "x" * (-off % 8) + "3d"))
     block, xyz = cached
     x, y, z = point
-    return b"".join((_ENCAPSULATION, _STAMP.pack(t_ns // NS, t_ns % NS), block, xyz.pack(x, y, z)))
+    return b"".join((_stamp(t_ns), block, xyz.pack(x, y, z)))
 
 
 __all__ = ["decode_cartesian_setpoint", "decode_joint_setpoint", "decode_joint_state", "encode_cartesian_setpoint",

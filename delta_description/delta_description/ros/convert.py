@@ -20,6 +20,7 @@ from trajectory_msgs.msg import (
 
 from delta_description.errors import InputError
 from delta_description.robot import JOINT_NAMES
+from delta_description.ros.interfaces import BASE_FRAME, EE_JOINT_NAME
 
 FloatArray = NDArray[np.float64]
 NS = 1_000_000_000
@@ -131,8 +132,8 @@ def cartesian_setpoint_msg(t_ns: int, dt_ns: int, position: ArrayLike, velocity:
     a = np.atleast_2d(np.asarray(acceleration, dtype=np.float64))
     msg = MultiDOFJointTrajectory()
     msg.header.stamp = time_msg(t_ns)
-    msg.header.frame_id = "base_link"
-    msg.joint_names = ["end_effector"]
+    msg.header.frame_id = BASE_FRAME
+    msg.joint_names = [EE_JOINT_NAME]
     points = []
     for j in range(p.shape[0]):
         pt = MultiDOFJointTrajectoryPoint()
