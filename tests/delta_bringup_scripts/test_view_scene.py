@@ -3,6 +3,7 @@ kinematics; the loop closures hold to arithmetic precision (1e-9 m), nothing loo
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from delta_bringup_scripts.view.figure import (
     workspace_outline,
 )
 from delta_bringup_scripts.view.scene import frame_transforms, scene_update, trails_update
+from delta_bringup_scripts.view.scene_wire import SceneWire
 from delta_description import Robot
 from delta_description.errors import InputError, UnreachableError
 from delta_kinematics import DeltaKinematics
@@ -110,6 +112,80 @@ def test_scene_refuses_bad_input_and_encodes(thesis_robot: Robot) -> None:
     assert len(full) - len(bare) > 2 * 50 * 27
     assert len(trails_update(desired_trail=trail).encode()) > 50 * 27
     assert len(frame_transforms(thesis_robot, th, stamp_ns=5).encode()) > 0
+
+
+def _decode(message: bytes) -> list[tuple[int, Any]]:
+    """A protobuf message as ``(field, value)`` records, nested messages decoded where the bytes parse as
+    one, numbers that are zero left out (proto3: an explicit zero and an absent field are the same value),
+    records sorted by field (stable: a repeated field keeps its order). Written here from the wire format
+    spec, independently of :mod:`~delta_bringup_scripts.view.scene_wire`."""
+    def varint(i: int) -> tuple[int, int]:
+        n = shift = 0
+        while True:
+            b = message[i]
+            n, shift, i = n | (b & 0x7F) << shift, shift + 7, i + 1
+            if not b & 0x80:
+                return n, i
+
+    out: list[tuple[int, Any]] = []
+    i = 0
+    while i < len(message):
+        key, i = varint(i)
+        if key & 7 == 0:
+            v, i = varint(i)
+            if v:
+                out.append((key >> 3, v))
+        elif key & 7 == 1:
+            (d,) = struct.unpack_from("<d", message, i)
+            i += 8
+            if d != 0.0:
+                out.append((key >> 3, d))
+        elif key & 7 == 5:
+            (f,) = struct.unpack_from("<f", message, i)
+            i += 4
+            if f != 0.0:
+                out.append((key >> 3, f))
+        elif key & 7 == 2:
+            n, i = varint(i)
+            body = message[i:i + n]
+            i += n
+            try:
+                out.append((key >> 3, _decode(body)))
+            except (IndexError, ValueError, struct.error):
+                out.append((key >> 3, body))
+        else:
+            raise ValueError(f"wire type {key & 7}")
+    if i != len(message):
+        raise ValueError("overrun")
+    return sorted(out, key=lambda r: r[0])
+
+
+def test_template_bytes_decode_as_the_sdks_messages(robot: Robot, rng: np.random.Generator) -> None:
+    """The live view's scene, transforms and trails (:class:`SceneWire`) carry every number of the SDK's
+    own encoding of the same messages, exactly (bit for bit: the bytes are copied, not computed again)."""
+    wire, wire_ws = SceneWire(robot), SceneWire(robot, workspace=True)
+    stamps = [0, 5, 999_999_999, 1_000_000_000, 1_765_800_000_123_456_789]  # every varint length of sec / nsec
+    for k, th in enumerate(_poses(robot, rng, 12)):
+        stamp = stamps[k % len(stamps)]
+        goal = None if k % 3 == 0 else [0.01 * k, -0.02, -0.7]
+        assert _decode(wire.scene(th, stamp, goal)) == _decode(scene_update(robot, th, stamp_ns=stamp, goal=goal)
+                                                                 .encode())
+        assert _decode(wire_ws.scene(th, stamp, goal)) == _decode(
+            scene_update(robot, th, stamp_ns=stamp, goal=goal, workspace=True).encode())
+        assert _decode(wire.transforms(th, stamp)) == _decode(frame_transforms(robot, th, stamp_ns=stamp).encode())
+        trail = rng.normal(0.0, 0.1, size=(int(rng.integers(0, 40)), 3))
+        if len(trail) > 3:
+            trail[2, 0] = 0.0  # an exact zero: explicit on one side, left out on the other
+            trail[3] = np.nan  # skipped by both
+        measured = None if k % 2 else trail[::-1]
+        assert _decode(wire.trails(stamp, trail, measured)) == _decode(
+            trails_update(stamp_ns=stamp, desired_trail=trail, measured_trail=measured).encode())
+    with pytest.raises(InputError, match=">= 0 ns"):
+        wire.scene(np.zeros(3), -1)
+    with pytest.raises(InputError, match="goal"):
+        wire.scene(np.zeros(3), 0, goal=[0.0, np.nan, -0.7])
+    with pytest.raises(InputError, match="not finite"):
+        wire.transforms([np.nan, 0.0, 0.0], 0)
 
 
 def test_shipped_foxglove_layout_is_current() -> None:

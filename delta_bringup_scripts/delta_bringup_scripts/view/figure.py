@@ -194,13 +194,18 @@ def quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def quat_z_to(direction: FloatArray) -> FloatArray:
-    """Quaternion ``(x, y, z, w)`` turning the z axis onto ``direction`` (any length > 0)."""
-    d = direction / np.linalg.norm(direction)
-    q = np.array([-d[1], d[0], 0.0, 1.0 + d[2]])
-    n = float(np.linalg.norm(q))
-    if n < 1e-12:  # pointing straight down: half a turn about x
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    out: FloatArray = q / n
+    """Quaternion ``(x, y, z, w)`` turning the z axis onto ``direction`` (any length > 0); ``(N, 3)``
+    directions give ``(N, 4)`` quaternions (a zero direction gives the identity)."""
+    d = np.asarray(direction, dtype=np.float64)
+    dd = np.atleast_2d(d)
+    length = np.sqrt(np.einsum("ij,ij->i", dd, dd))
+    u = dd / np.where(length > 0, length, 1.0)[:, None]
+    q = np.stack((-u[:, 1], u[:, 0], np.zeros(len(dd)), 1.0 + u[:, 2]), axis=1)
+    n = np.sqrt(np.einsum("ij,ij->i", q, q))
+    down = n < 1e-12  # pointing straight down: half a turn about x
+    q = np.where(down[:, None], np.array([1.0, 0.0, 0.0, 0.0]), q / np.where(down, 1.0, n)[:, None])
+    q[length == 0] = (0.0, 0.0, 0.0, 1.0)
+    out: FloatArray = q if d.ndim == 2 else q[0]
     return out
 
 

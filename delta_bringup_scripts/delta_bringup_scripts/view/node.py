@@ -55,7 +55,7 @@ from typing import Any
 
 import foxglove
 from foxglove import Capability, Channel, Context, Schema, StatusLevel
-from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
+from foxglove.messages import FrameTransforms, SceneUpdate
 from foxglove.websocket import ServerListener
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -67,6 +67,7 @@ from delta_bringup_scripts.bag.scene import ROBOT_MARKERS, ROBOT_TRAILS
 from delta_bringup_scripts.view import scene as sc
 from delta_bringup_scripts.view.client_input import MOTIONS, client_request
 from delta_bringup_scripts.view.figure import robot_figure
+from delta_bringup_scripts.view.scene_wire import SceneWire, protobuf_channel
 from delta_bringup_scripts.view.state import ViewState
 from delta_description import Robot, load_robot
 from delta_description.errors import DeltaError, InputError
@@ -215,6 +216,7 @@ class ViewNode(Node):
         self.forwarded = 0
         self._latest_state: bytes | None = None
         self._latest_state_recv = 0
+        self._marker_readers = 0
         from delta_description.urdf import robot_urdf
 
         self.urdf = robot_urdf(self.robot)
@@ -227,9 +229,11 @@ class ViewNode(Node):
             server_listener=self.listener, services=services, asset_handler=self._asset,
             context=self.context_fg, message_backlog_size=settings.backlog)
         ctx = self.context_fg
-        self.scene_channel = SceneUpdateChannel(sc.SCENE_TOPIC, context=ctx)
-        self.trails_channel = SceneUpdateChannel(sc.TRAILS_TOPIC, context=ctx)
-        self.tf_channel = FrameTransformsChannel(sc.TRANSFORMS_TOPIC, context=ctx)
+        # the scene channels carry bytes from templates (:mod:`.scene_wire`), under the SDK's own schemas
+        self.wire = SceneWire(self.robot, workspace=settings.workspace)
+        self.scene_channel = protobuf_channel(sc.SCENE_TOPIC, SceneUpdate, ctx)
+        self.trails_channel = protobuf_channel(sc.TRAILS_TOPIC, SceneUpdate, ctx)
+        self.tf_channel = protobuf_channel(sc.TRANSFORMS_TOPIC, FrameTransforms, ctx)
         self.description_channel = Channel(DESCRIPTION_TOPIC, schema=ros2msg_schema("std_msgs/msg/String"),
                                            message_encoding="cdr", context=ctx)
         self._description_cdr = serialize_message(String(data=self.urdf))
@@ -346,7 +350,9 @@ class ViewNode(Node):
 
     def rescan(self) -> None:
         """Advertise every forwarded topic of the graph not advertised yet (one type; the suite's topics
-        with their declared QoS, others with the QoS their publishers offer when subscribed)."""
+        with their declared QoS, others with the QoS their publishers offer when subscribed), and count the
+        ROS readers of the markers (asked once a scan, not every frame: ~1 ms each on a busy machine)."""
+        self._marker_readers = 0 if self.pub_markers is None else self.pub_markers.get_subscription_count()
         for topic, types in self.get_topic_names_and_types():
             if topic in self._by_topic or topic in OWN_TOPICS or not selected(topic, FORWARDED) or len(types) != 1:
                 continue
@@ -428,19 +434,17 @@ class ViewNode(Node):
         th, goal = self.state.theta, self.state.goal
         scene, tf = self.scene_channel.has_sinks(), self.tf_channel.has_sinks()
         trails = trails and self.trails_channel.has_sinks()
-        markers = self.pub_markers is not None and self.pub_markers.get_subscription_count() > 0
+        markers = self._marker_readers > 0
         if not (scene or tf or trails or markers):
             return False
         try:
             if scene:
-                self.scene_channel.log(sc.scene_update(self.robot, th, stamp_ns=now_ns, goal=goal,
-                                                       workspace=self.settings.workspace), log_time=now_ns)
+                self.scene_channel.log(self.wire.scene(th, now_ns, goal), log_time=now_ns)
             if tf:
-                self.tf_channel.log(sc.frame_transforms(self.robot, th, stamp_ns=now_ns), log_time=now_ns)
+                self.tf_channel.log(self.wire.transforms(th, now_ns), log_time=now_ns)
             if trails:
                 desired, measured = (_thin(a, TRAIL_POINTS) for a in self.state.trails())
-                self.trails_channel.log(sc.trails_update(stamp_ns=now_ns, desired_trail=desired,
-                                                         measured_trail=measured), log_time=now_ns)
+                self.trails_channel.log(self.wire.trails(now_ns, desired, measured), log_time=now_ns)
             if markers and self.pub_markers is not None:
                 from delta_bringup_scripts.view.markers import robot_markers
 

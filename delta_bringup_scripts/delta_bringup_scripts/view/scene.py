@@ -26,6 +26,7 @@ opens in Foxglove as the live channel does.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -49,6 +50,7 @@ from foxglove.messages import (
     Timestamp,
     Vector3,
 )
+from numpy.typing import NDArray
 
 from delta_bringup_scripts.view.figure import (
     FloatArray,
@@ -61,6 +63,8 @@ from delta_bringup_scripts.view.figure import (
 )
 from delta_description import Robot
 from delta_description.errors import InputError
+
+IntArray = NDArray[np.intp]
 
 #: Topic names of the scene channels (live and in bags).
 SCENE_TOPIC = "/delta/scene"
@@ -102,35 +106,48 @@ def timestamp(stamp_ns: int) -> Timestamp:
     return Timestamp(sec=stamp_ns // 1_000_000_000, nsec=stamp_ns % 1_000_000_000)
 
 
-def _color(rgba: tuple[float, float, float, float]) -> Color:
+def color(rgba: tuple[float, float, float, float]) -> Color:
+    """A Foxglove colour of ``(r, g, b, a)``."""
     return Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
 
 
-def _point(p: FloatArray) -> Point3:
+def _point(p: Any) -> Point3:
     return Point3(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
-def _pose(p: FloatArray, q: FloatArray | None = None) -> Pose:
-    if q is None:
-        q = np.array([0.0, 0.0, 0.0, 1.0])
+_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+def _pose(p: Any, q: Any = _IDENTITY) -> Pose:
     return Pose(position=Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
                 orientation=Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
 
 
-def _rod(a: FloatArray, b: FloatArray, diameter: float, rgba: tuple[float, float, float, float]) -> CylinderPrimitive:
-    """A cylinder from ``a`` to ``b`` (Foxglove cylinders stand along their z axis, centred)."""
+def rods(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cylinders from ``a`` to ``b`` (both ``(N, 3)``, m) as Foxglove draws them (standing on their z
+    axis, centred): ``(N, 8)`` rows of centre (3), orientation quaternion (x, y, z, w) turning z onto
+    ``b - a`` (identity for a zero length) and length (m)."""
     d = b - a
-    length = float(np.linalg.norm(d))
-    return CylinderPrimitive(pose=_pose(0.5 * (a + b), quat_z_to(d) if length > 0 else None),
-                             size=Vector3(x=diameter, y=diameter, z=length), bottom_scale=1.0, top_scale=1.0,
-                             color=_color(rgba))
+    length = np.sqrt(np.einsum("ij,ij->i", d, d))
+    return np.concatenate((0.5 * (a + b), quat_z_to(d), length[:, None]), axis=1)
 
 
-def _ball(p: FloatArray, diameter: float, rgba: tuple[float, float, float, float]) -> SpherePrimitive:
-    return SpherePrimitive(pose=_pose(p), size=Vector3(x=diameter, y=diameter, z=diameter), color=_color(rgba))
+def _rod(row: FloatArray, diameter: float, rgba: tuple[float, float, float, float]) -> CylinderPrimitive:
+    return CylinderPrimitive(pose=_pose(row[0:3], row[3:7]),
+                             size=Vector3(x=diameter, y=diameter, z=float(row[7])), bottom_scale=1.0, top_scale=1.0,
+                             color=color(rgba))
 
 
-def _path(points: Any, name: str) -> FloatArray:
+def _ball(p: Any, diameter: float, rgba: tuple[float, float, float, float]) -> SpherePrimitive:
+    return SpherePrimitive(pose=_pose(p), size=Vector3(x=diameter, y=diameter, z=diameter), color=color(rgba))
+
+
+def trail_points(points: Any, name: str) -> FloatArray:
+    """A tool path as drawn: ``(N, 3)`` m, non-finite rows left out, the last :data:`MAX_TRAIL_POINTS`.
+
+    Raises:
+        InputError: not an ``(N, 3)`` array.
+    """
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
         raise InputError(f"{name} must be an (N, 3) array of positions (m), got shape {p.shape}")
@@ -142,40 +159,122 @@ def _path(points: Any, name: str) -> FloatArray:
 def _line(points: FloatArray, rgba: tuple[float, float, float, float],
           kind: LinePrimitiveLineType = LinePrimitiveLineType.LineStrip) -> LinePrimitive:
     return LinePrimitive(type=kind, thickness=TRAIL_WIDTH, scale_invariant=False,
-                         points=[_point(p) for p in points], color=_color(rgba))
+                         points=[_point(p) for p in points], color=color(rgba))
 
 
-def robot_entities(robot: Robot, fig: RobotFigure, stamp: Timestamp, frame_id: str = BASE_FRAME) -> list[SceneEntity]:
-    """The entities of the robot itself (base, arms, forearms, platform) for figure ``fig``."""
+def _has_tool_line(robot: Robot) -> bool:
+    return bool(np.any(np.asarray(robot.geometry.tool_offset) != 0.0))
+
+
+def robot_values(robot: Robot, fig: RobotFigure) -> FloatArray:
+    """Every number of the robot's entities that moves with the pose, in the order
+    :func:`entities_from_values` reads them: per arm the upper arm's cylinder (:func:`rods` row) and
+    the elbow ball (3); per arm the forearm's 4 cylinders (the two rods, then the cross bars at the elbow
+    and at the platform) and its 4 joint balls; the platform centre (3), the tool point (3) and, with a
+    tool offset, the platform-to-tool line (2 x 3). ``(K,)``, m and unit quaternions."""
+    points = np.concatenate((fig.shoulders, fig.elbows, fig.rods.reshape(12, 3), fig.platform[None], fig.tool[None]))
+    starts, ends, order = _value_layout(_has_tool_line(robot))
+    cylinders = rods(points[starts], points[ends])
+    out: FloatArray = np.concatenate((cylinders.ravel(), points.ravel()))[order]
+    return out
+
+
+@lru_cache(maxsize=2)
+def _value_layout(tool_line: bool) -> tuple[IntArray, IntArray, IntArray]:
+    """Indices for :func:`robot_values`: the cylinders' start and end rows in the table of points
+    (shoulders 0-2, elbows 3-5, rod ends 6-17 as ``fig.rods`` (arm, side, end), platform 18, tool 19),
+    and where each value comes from in [15 cylinder rows of 8, then the points' coordinates]."""
+    rod = [[6 + 4 * i + 2 * side + end for side in (0, 1) for end in (0, 1)] for i in range(3)]  # a0 a1 b0 b1
+    pairs = [(i, 3 + i) for i in range(3)]
+    for a0, a1, b0, b1 in rod:
+        pairs += [(a0, a1), (b0, b1), (a0, b0), (a1, b1)]  # rod a, rod b, bar at the elbow, bar at the platform
+
+    def cyl(k: int) -> list[int]:
+        return list(range(8 * k, 8 * k + 8))
+
+    def pts(*rows: int) -> list[int]:
+        return [120 + 3 * r + c for r in rows for c in range(3)]
+
+    order: list[int] = []
+    for i in range(3):
+        order += cyl(i) + pts(3 + i)
+    for i in range(3):
+        for j in range(4):
+            order += cyl(3 + 4 * i + j)
+        order += pts(*rod[i])
+    order += pts(18, 19) + (pts(18, 19) if tool_line else [])
+    return (np.array([p for p, _ in pairs]), np.array([q for _, q in pairs]), np.array(order))
+
+
+def entities_from_values(robot: Robot, values: FloatArray, stamp: Timestamp,
+                         frame_id: str = BASE_FRAME) -> list[SceneEntity]:
+    """The robot's entities (``base``, ``arm_1..3``, ``forearm_1..3``, ``platform``) from
+    :func:`robot_values`."""
     g = robot.geometry
+    v = np.asarray(values, dtype=np.float64)
+    at = 0
+
+    def take(n: int) -> FloatArray:
+        nonlocal at
+        at += n
+        out: FloatArray = v[at - n:at]
+        return out
 
     def entity(eid: str, **prims: Any) -> SceneEntity:
         return SceneEntity(timestamp=stamp, frame_id=frame_id, id=eid, **prims)
 
+    c, s = np.cos(np.arange(3) * 2 * np.pi / 3), np.sin(np.arange(3) * 2 * np.pi / 3)
+    shoulders = np.stack((g.base_radius * c, g.base_radius * s, np.zeros(3)), axis=1)
     out = [entity("base", cylinders=[CylinderPrimitive(
         pose=_pose(np.zeros(3)), size=Vector3(x=2.3 * g.base_radius, y=2.3 * g.base_radius, z=0.01),
-        bottom_scale=1.0, top_scale=1.0, color=_color(BASE_RGBA))],
-        cubes=[CubePrimitive(pose=_pose(s), size=Vector3(x=0.04, y=0.06, z=0.04), color=_color(BASE_RGBA))
-               for s in fig.shoulders])]
+        bottom_scale=1.0, top_scale=1.0, color=color(BASE_RGBA))],
+        cubes=[CubePrimitive(pose=_pose(p), size=Vector3(x=0.04, y=0.06, z=0.04), color=color(BASE_RGBA))
+               for p in shoulders])]
+    arms = []
     for i in range(3):
-        out.append(entity(f"arm_{i + 1}",
-                          cylinders=[_rod(fig.shoulders[i], fig.elbows[i], UPPER_ARM_DIAMETER, ARM_RGBA)],
-                          spheres=[_ball(fig.elbows[i], JOINT_BALL, JOINT_RGBA)]))
-        rods = fig.rods[i]
-        out.append(entity(f"forearm_{i + 1}",
-                          cylinders=[_rod(rods[j, 0], rods[j, 1], ROD_DIAMETER, ROD_RGBA) for j in range(2)]
-                          + [_rod(rods[0, 0], rods[1, 0], ROD_DIAMETER, ROD_RGBA),
-                             _rod(rods[0, 1], rods[1, 1], ROD_DIAMETER, ROD_RGBA)],
-                          spheres=[_ball(rods[j, k], ROD_DIAMETER * 1.6, JOINT_RGBA)
-                                   for j in range(2) for k in range(2)]))
+        cyl, elbow = take(8), take(3)
+        arms.append(entity(f"arm_{i + 1}", cylinders=[_rod(cyl, UPPER_ARM_DIAMETER, ARM_RGBA)],
+                           spheres=[_ball(elbow, JOINT_BALL, JOINT_RGBA)]))
+    forearms = []
+    for i in range(3):
+        cyl, balls = take(32).reshape(4, 8), take(12).reshape(4, 3)
+        forearms.append(entity(f"forearm_{i + 1}", cylinders=[_rod(row, ROD_DIAMETER, ROD_RGBA) for row in cyl],
+                               spheres=[_ball(b, ROD_DIAMETER * 1.6, JOINT_RGBA) for b in balls]))
+    for i in range(3):
+        out += [arms[i], forearms[i]]
+    platform, tool = take(3), take(3)
+    line = [_line(take(6).reshape(2, 3), TOOL_RGBA, LinePrimitiveLineType.LineList)] if _has_tool_line(robot) else None
     out.append(entity("platform", cylinders=[CylinderPrimitive(
-        pose=_pose(fig.platform), size=Vector3(x=2.4 * max(g.platform_radius, 0.01),
-                                                y=2.4 * max(g.platform_radius, 0.01), z=0.008),
-        bottom_scale=1.0, top_scale=1.0, color=_color(PLATFORM_RGBA))],
-        spheres=[_ball(fig.tool, TOOL_BALL, TOOL_RGBA)],
-        lines=[_line(np.stack((fig.platform, fig.tool)), TOOL_RGBA, LinePrimitiveLineType.LineList)]
-        if np.any(np.asarray(g.tool_offset) != 0.0) else None))
+        pose=_pose(platform), size=Vector3(x=2.4 * max(g.platform_radius, 0.01),
+                                           y=2.4 * max(g.platform_radius, 0.01), z=0.008),
+        bottom_scale=1.0, top_scale=1.0, color=color(PLATFORM_RGBA))],
+        spheres=[_ball(tool, TOOL_BALL, TOOL_RGBA)], lines=line))
+    if at != v.size:
+        raise InputError(f"robot entity values: {v.size} numbers given, the robot's entities take {at}")
     return out
+
+
+def robot_entities(robot: Robot, fig: RobotFigure, stamp: Timestamp, frame_id: str = BASE_FRAME) -> list[SceneEntity]:
+    """The entities of the robot itself (base, arms, forearms, platform) for figure ``fig``."""
+    return entities_from_values(robot, robot_values(robot, fig), stamp, frame_id)
+
+
+def goal_entity(goal: FloatArray, stamp: Timestamp, frame_id: str = BASE_FRAME) -> SceneEntity:
+    """The goal marker: a sphere at ``goal`` (m) and its label."""
+    label = f"goal ({goal[0]:.3f}, {goal[1]:.3f}, {goal[2]:.3f}) m"
+    return SceneEntity(
+        timestamp=stamp, frame_id=frame_id, id="goal", spheres=[_ball(goal, GOAL_BALL, GOAL_RGBA)],
+        texts=[TextPrimitive(pose=_pose(goal + np.array([0.0, 0.0, 0.04])), billboard=True, font_size=14.0,
+                             scale_invariant=True, color=color((1.0, 1.0, 1.0, 1.0)), text=label)])
+
+
+def workspace_entity(robot: Robot, stamp: Timestamp, frame_id: str = BASE_FRAME) -> SceneEntity | None:
+    """The workspace boundary loops (:func:`~.figure.workspace_outline`), or ``None`` if it has none."""
+    loops = workspace_outline(robot)
+    if not loops:
+        return None
+    return SceneEntity(timestamp=stamp, frame_id=frame_id, id="workspace",
+                       lines=[_line(loop, WORKSPACE_RGBA, LinePrimitiveLineType.LineLoop) for loop in loops])
 
 
 def scene_update(robot: Robot, theta: Any, *, stamp_ns: int = 0, desired_trail: Any = None,
@@ -205,18 +304,12 @@ def scene_update(robot: Robot, theta: Any, *, stamp_ns: int = 0, desired_trail: 
         g = np.asarray(goal, dtype=np.float64)
         if g.shape != (3,) or not np.isfinite(g).all():
             raise InputError(f"goal must be 3 finite numbers (m), got {g.tolist()}")
-        label = f"goal ({g[0]:.3f}, {g[1]:.3f}, {g[2]:.3f}) m"
-        entities.append(SceneEntity(
-            timestamp=stamp, frame_id=frame_id, id="goal", spheres=[_ball(g, GOAL_BALL, GOAL_RGBA)],
-            texts=[TextPrimitive(pose=_pose(g + np.array([0.0, 0.0, 0.04])), billboard=True, font_size=14.0,
-                                 scale_invariant=True, color=_color((1.0, 1.0, 1.0, 1.0)), text=label)]))
+        entities.append(goal_entity(g, stamp, frame_id))
         present.add("goal")
     if workspace:
-        loops = workspace_outline(robot)
-        if loops:
-            entities.append(SceneEntity(timestamp=stamp, frame_id=frame_id, id="workspace",
-                                        lines=[_line(loop, WORKSPACE_RGBA, LinePrimitiveLineType.LineLoop)
-                                               for loop in loops]))
+        ws = workspace_entity(robot, stamp, frame_id)
+        if ws is not None:
+            entities.append(ws)
             present.add("workspace")
     deletions = [SceneEntityDeletion(timestamp=stamp, type=SceneEntityDeletionType.MatchingId, id=eid)
                  for eid in OPTIONAL_IDS if eid not in present]
@@ -229,7 +322,7 @@ def _trail_entities(stamp: Timestamp, frame_id: str, desired: Any, measured: Any
     for eid, trail, rgba in (("desired_trail", desired, DESIRED_RGBA), ("measured_trail", measured, MEASURED_RGBA)):
         if trail is None:
             continue
-        pts = _path(trail, eid)
+        pts = trail_points(trail, eid)
         if pts.shape[0] >= 2:
             out[eid] = SceneEntity(timestamp=stamp, frame_id=frame_id, id=eid, lines=[_line(pts, rgba)])
     return out
@@ -263,5 +356,6 @@ def frame_transforms(robot: Robot, theta: Any, *, stamp_ns: int = 0) -> FrameTra
         for parent, child, t, q in joint_transforms(robot, urdf_joint_values(fig))])
 
 
-__all__ = ["BASE_FRAME", "SCENE_TOPIC", "TRAILS_TOPIC", "TRANSFORMS_TOPIC", "frame_transforms", "robot_entities",
-           "scene_update", "timestamp", "trails_update"]
+__all__ = ["BASE_FRAME", "SCENE_TOPIC", "TRAILS_TOPIC", "TRANSFORMS_TOPIC", "color", "entities_from_values",
+           "frame_transforms", "goal_entity", "robot_entities", "robot_values", "rods", "scene_update", "timestamp",
+           "trail_points", "trails_update", "workspace_entity"]
