@@ -18,6 +18,14 @@ without DDS. Time is the integer control tick ``k`` (``t_k = k dt``).
   stays continuous in all three. :meth:`halt` is the fastest jerk-limited stop from the state at
   the next tick, then a hold. A preempting goal that fails any check is refused and the running
   motion goes on unchanged.
+* Planning and queueing are two steps, so that planning may run on another thread while the
+  set-points stream (the trajectory node does; at 1 kHz the circle's check alone takes longer than
+  the realtime lead): :meth:`prepare_goal`, :meth:`prepare_motion` and :meth:`prepare_pick` plan a
+  request from a given start point into a :class:`PlannedMotion` (pure computation: the queue is
+  not touched, refusals are raised there); :meth:`commit` queues it from the tick it is given
+  (cheap). :meth:`submit_goal`, :meth:`submit_motion` and :meth:`submit_pick` do both at once.
+  :meth:`preempt_goal` and :meth:`halt` are immediate: they start from the set-point's state at
+  the next tick, which only the caller's thread knows.
 * Between motions the set-point holds the last position (zero velocity and acceleration).
 * :meth:`setpoints` returns the sample at tick ``k`` and a preview of the next ``preview``
   ticks for predictive controllers; the preview runs across queued motions.
@@ -46,7 +54,13 @@ from delta_control.trajectory.base import Trajectory, TrajectorySamples
 from delta_control.trajectory.cartesian import CircleTrajectory, LinearMove, PickPlaceCycle
 from delta_control.trajectory.feasibility import plan
 from delta_control.trajectory.online import CartesianState, OnlinePlanner
-from delta_control.trajectory.time_optimal import DEFAULT_TORQUE_MARGIN, TimeOptimalSettings, is_fastest, time_optimal
+from delta_control.trajectory.time_optimal import (
+    DEFAULT_TORQUE_MARGIN,
+    FASTEST,
+    TimeOptimalSettings,
+    is_fastest,
+    time_optimal,
+)
 from delta_description import Robot
 from delta_description.errors import DeltaError, InputError, LimitError, ParameterError
 from delta_description.validation import FloatArray, check_finite, check_positive
@@ -78,6 +92,28 @@ class Segment:
 
 
 @dataclass(frozen=True)
+class PlannedMotion:
+    """A request planned but not queued yet (:meth:`MotionSequencer.prepare_goal`,
+    :meth:`~MotionSequencer.prepare_motion`, :meth:`~MotionSequencer.prepare_pick`; queued by
+    :meth:`~MotionSequencer.commit`). Pure data: planning may run on another thread.
+
+    Attributes:
+        name: what was asked (for messages).
+        start: the tool position it was planned from, m (where the queue ended then).
+        parts: its motions in order, ``(name, samples)`` each (none: nothing to do, already there).
+        describe: the one-line description, given the queued segments.
+        at_k: a conveyor pick: planned to start at this tick (it meets an item that moves); None:
+            starts when the queue is done.
+    """
+
+    name: str
+    start: FloatArray
+    parts: tuple[tuple[str, TrajectorySamples], ...]
+    describe: Callable[[tuple[Segment, ...]], str]
+    at_k: int | None = None
+
+
+@dataclass(frozen=True)
 class MotionSettings:
     """Parameters of the named motions and of automatic goal timing.
 
@@ -90,7 +126,7 @@ class MotionSettings:
         speed_fraction: automatic goal timing aims at this fraction of the speed limit.
         min_move_s: shortest automatic move, s.
         max_move_s: longest move, given or automatic, s (planning costs ~0.1 s of CPU per second
-            of motion at 1 kHz with the torque check, on the node's executor; a duration of
+            of motion at 1 kHz with the torque check; a duration of
             1e9 s would plan for ever).
         max_queue: most motions waiting at once.
         fastest_torque_margin: fraction of the torque limit a ``"fastest"`` motion may plan with.
@@ -142,10 +178,13 @@ class MotionSequencer:
         settings: named motions and timing.
         start_position: tool position held before the first motion, m.
         dynamics: a ``delta_sim.DeltaDynamics`` for the torque check (``None``: unchecked).
+        planning_dynamics: the one the ``prepare_*`` methods check with (default: ``dynamics``);
+            give another when they run on another thread than :meth:`preempt_goal` and
+            :meth:`halt` (a ``DeltaDynamics`` is not thread-safe).
     """
 
     def __init__(self, robot: Robot, kinematics: DeltaKinematics, dt: float, settings: MotionSettings,
-                 start_position: Any, dynamics: Any | None = None) -> None:
+                 start_position: Any, dynamics: Any | None = None, planning_dynamics: Any | None = None) -> None:
         if not (isinstance(dt, float) and math.isfinite(dt) and dt > 0.0):
             raise ParameterError(f"dt must be a positive number of seconds, got {dt!r}")
         self.robot, self.kin, self.dt, self.settings, self.dynamics = robot, kinematics, dt, settings, dynamics
@@ -153,9 +192,8 @@ class MotionSequencer:
         self.hold_position: FloatArray = p0
         self.queue: deque[Segment] = deque()
         self.online = OnlinePlanner(robot, kinematics, dt, dynamics)
-        #: time-optimal re-timings by what they re-time (:meth:`fastest_work` fills it off the caller's thread)
-        self._fastest_cache: dict[tuple[Any, ...], Trajectory | DeltaError] = {}
-        self._fastest_dynamics: Any = None
+        self.planning_dynamics = dynamics if planning_dynamics is None else planning_dynamics
+        self._fastest_dynamics: Any = None  # TOPP-RA's, created by the first 'fastest' request (planning only)
 
     # ----- requests --------------------------------------------------------------------------
     def _check_point(self, p: Any, what: str) -> FloatArray:
@@ -172,21 +210,46 @@ class MotionSequencer:
         """Where the last queued motion ends (or the hold position when idle)."""
         return self.queue[-1].final_position if self.queue else self.hold_position
 
-    def _next_start(self, k_now: int) -> int:
+    def _planned_samples(self, trajectory: Trajectory) -> TrajectorySamples:
+        """``trajectory`` sampled on the control grid and checked (the planning thread's dynamics)."""
+        samples, _ = plan(trajectory, self.robot, self.kin, self.dt, self.planning_dynamics)
+        return samples
+
+    def next_start(self, k_now: int) -> int:
+        """The tick a motion queued at tick ``k_now`` starts at: the next tick, or when the queue is done."""
         return max(k_now + 1, self.queue[-1].end_k + 1) if self.queue else k_now + 1
 
-    def _enqueue(self, name: str, trajectory: Trajectory, k_now: int) -> Segment:
-        if len(self.queue) >= self.settings.max_queue:
-            raise LimitError(f"motion queue is full ({self.settings.max_queue} motions waiting); "
-                             f"'{name}' refused")
-        samples, _ = plan(trajectory, self.robot, self.kin, self.dt, self.dynamics)
-        seg = Segment(name, samples, self._next_start(k_now))
-        self.queue.append(seg)
-        return seg
+    def commit(self, planned: PlannedMotion, k_now: int) -> str:
+        """Queue ``planned`` (from :meth:`prepare_goal`, :meth:`prepare_motion`, :meth:`prepare_pick`):
+        its motions one after the other from :meth:`next_start` ``(k_now)`` on (a pick: at the tick
+        it was planned for). All or nothing; returns the one-line description.
 
-    @staticmethod
-    def _line_key(start: FloatArray, goal: FloatArray) -> tuple[Any, ...]:
-        return ("line", start.tobytes(), goal.tobytes())
+        Raises:
+            InputError: the queue no longer ends where it was planned from (a stop or a preempting
+                goal came meanwhile), or a pick's planned start has passed.
+            LimitError: the queue is full.
+        """
+        tail = self.tail_position
+        if float(np.max(np.abs(tail - planned.start))) > 1e-12:
+            raise InputError(f"'{planned.name}' was planned from {np.round(planned.start, 4).tolist()} m, but the "
+                             f"motions now end at {np.round(tail, 4).tolist()} m (replaced meanwhile)")
+        for i, (name, _) in enumerate(planned.parts):
+            if len(self.queue) + i >= self.settings.max_queue:
+                raise LimitError(f"motion queue is full ({self.settings.max_queue} motions waiting); "
+                                 f"'{name}' refused")
+        start_k = self.next_start(k_now)
+        if planned.at_k is not None:
+            if planned.at_k < start_k:
+                raise InputError(f"'{planned.name}' was planned to start at t = {planned.at_k * self.dt:.3f} s, "
+                                 f"but the earliest start is now t = {start_k * self.dt:.3f} s")
+            start_k = planned.at_k
+        segments = []
+        for name, samples in planned.parts:
+            seg = Segment(name, samples, start_k)
+            segments.append(seg)
+            start_k = seg.end_k + 1
+        self.queue.extend(segments)
+        return planned.describe(tuple(segments))
 
     def _motion_path(self, name: str) -> tuple[Trajectory, FloatArray]:
         """The named motion's trajectory (circle, pick-place) and its start point."""
@@ -199,61 +262,14 @@ class MotionSequencer:
             return PickPlaceCycle(s.pick_position, cycles=s.pick_cycles), np.asarray(s.pick_position, dtype=np.float64)
         raise InputError(f"unknown motion {name!r}; known: {list(MOTIONS)}")
 
-    def _time_optimal(self, trajectory: Trajectory, dynamics: Any) -> Trajectory:
-        return time_optimal(trajectory, self.robot, self.kin, dynamics,
-                            TimeOptimalSettings(torque_margin=self.settings.fastest_torque_margin))
-
-    def _fastest(self, trajectory: Trajectory, key: tuple[Any, ...]) -> Trajectory:
-        """``trajectory``'s path at its time-optimal timing (the torque at the configured margin),
-        from the cache when :meth:`fastest_work` computed it already (a refusal is re-raised)."""
-        cached = self._fastest_cache.get(key)
-        if isinstance(cached, DeltaError):
-            raise type(cached)(str(cached))
-        if cached is not None:
-            return cached
+    def _fastest(self, trajectory: Trajectory) -> Trajectory:
+        """``trajectory``'s path at its time-optimal timing (the torque at the configured margin)."""
         if self._fastest_dynamics is None:  # its own: the torque check may be off (dynamics None)
             from delta_sim.dynamics import DeltaDynamics
 
             self._fastest_dynamics = DeltaDynamics(self.robot)
-        return self._time_optimal(trajectory, self._fastest_dynamics)
-
-    def fastest_work(self, goal: Any = None, motion: str | None = None) -> Callable[[], None] | None:
-        """The heavy part of a ``fastest`` request (a goal, or a named motion and its approach from
-        where the queue ends now), as a function that may run on another thread: it computes the
-        time-optimal re-timings (with a ``DeltaDynamics`` of its own) into the cache, from which
-        :meth:`submit_goal` / :meth:`submit_motion` then take them. ``None``: nothing to compute.
-        Pure computation: the queue is not touched, refusals are stored and raised by the submit.
-        """
-        jobs: list[tuple[tuple[Any, ...], Trajectory]] = []
-        tail = self.tail_position
-        try:
-            if motion is not None and motion != "home":
-                trajectory, start = self._motion_path(motion)
-                jobs.append((("motion", motion), trajectory))
-            else:
-                start = np.asarray(self.settings.home_position if motion == "home" else goal, dtype=np.float64)
-            if start.shape == (3,) and np.isfinite(start).all() and float(np.linalg.norm(start - tail)) >= 1e-9:
-                jobs.insert(0, (self._line_key(tail, start), LinearMove(tail, start, 1.0)))
-        except DeltaError:
-            return None  # a bad request: the submit refuses it
-        jobs = [(k, t) for k, t in jobs if k not in self._fastest_cache]
-        if not jobs:
-            return None
-        while len(self._fastest_cache) > 32:  # the oldest entries go (the executor's thread only)
-            self._fastest_cache.pop(next(iter(self._fastest_cache)))
-        from delta_sim.dynamics import DeltaDynamics
-
-        dynamics = DeltaDynamics(self.robot)  # not shared: a DeltaDynamics is not thread-safe
-
-        def work() -> None:
-            for key, trajectory in jobs:
-                try:
-                    result: Trajectory | DeltaError = self._time_optimal(trajectory, dynamics)
-                except DeltaError as exc:
-                    result = exc
-                self._fastest_cache[key] = result
-
-        return work
+        return time_optimal(trajectory, self.robot, self.kin, self._fastest_dynamics,
+                            TimeOptimalSettings(torque_margin=self.settings.fastest_torque_margin))
 
     def _timed_line(self, name: str, start: FloatArray, goal: FloatArray, duration_s: float | None
                     ) -> LinearMove | None:
@@ -271,30 +287,89 @@ class MotionSequencer:
         v = self.settings.speed_fraction * self.robot.limits.cartesian_speed_max_m_s
         return LinearMove(start, goal, min(longest, max(self.settings.min_move_s, _QUINTIC_PEAK_SPEED * distance / v)))
 
-    def _plan_line(self, name: str, goal: FloatArray, duration_s: float | str | None, k_now: int
-                   ) -> Segment | None:
-        start = self.tail_position
+    def _plan_line(self, name: str, start: FloatArray, goal: FloatArray, duration_s: float | str | None
+                   ) -> TrajectorySamples | None:
+        """The straight move from ``start`` to ``goal``, planned (None: already there)."""
         if isinstance(duration_s, str):
             if not is_fastest(duration_s):
                 raise InputError(f"duration of '{name}' must be a number of seconds or 'fastest', got {duration_s!r}")
             if float(np.linalg.norm(goal - start)) < 1e-9:
                 return None
-            return self._enqueue(name, self._fastest(LinearMove(start, goal, 1.0), self._line_key(start, goal)),
-                                 k_now)
+            return self._planned_samples(self._fastest(LinearMove(start, goal, 1.0)))
         line = self._timed_line(name, start, goal, duration_s)
         if line is None:
             return None
         if duration_s is not None:
-            return self._enqueue(name, line, k_now)
+            return self._planned_samples(line)
         t = line.duration
         for _ in range(8):  # lengthen until speed, acceleration and torque limits hold
             try:
-                return self._enqueue(name, LinearMove(start, goal, t), k_now)
+                return self._planned_samples(LinearMove(start, goal, t))
             except LimitError as exc:
-                if "queue" in str(exc) or "joint limit" in str(exc) or t >= self.settings.max_move_s:
+                if "joint limit" in str(exc) or t >= self.settings.max_move_s:
                     raise
                 t = min(t * 1.5, self.settings.max_move_s)
-        return self._enqueue(name, LinearMove(start, goal, t), k_now)  # raises the binding limit
+        return self._planned_samples(LinearMove(start, goal, t))  # raises the binding limit
+
+    def _start(self, start: Any) -> FloatArray:
+        return self.tail_position if start is None else self._check_point(start, "start position")
+
+    def prepare_goal(self, goal: Any, duration_s: float | str | None = None, start: Any = None) -> PlannedMotion:
+        """Plan a straight move to ``goal`` (m, base frame) from ``start`` (default: where the queue
+        ends); :meth:`commit` queues it. ``duration_s``: seconds, ``None`` (timed automatically) or
+        ``"fastest"`` (time-optimal). Raises as :meth:`submit_goal`."""
+        g = self._check_point(goal, "goal")
+        p0 = self._start(start)
+        samples = self._plan_line("target", p0, g, duration_s)
+        dt = self.dt
+
+        def describe(segs: tuple[Segment, ...]) -> str:
+            if not segs:
+                return f"already at {np.round(g, 4).tolist()} m"
+            seg = segs[0]
+            return (f"target {np.round(g, 4).tolist()} m in {(len(seg.samples) - 1) * dt:.3f} s, "
+                    f"starting at t = {seg.start_k * dt:.3f} s")
+
+        return PlannedMotion("target", p0, () if samples is None else (("target", samples),), describe)
+
+    def prepare_motion(self, name: str, fastest: bool = False, start: Any = None) -> PlannedMotion:
+        """Plan a named motion (``home``, ``circle``, ``pick-place``), approach move included, from
+        ``start`` (default: where the queue ends); ``fastest``: the motion and its approach at their
+        time-optimal timing. :meth:`commit` queues it (all or nothing)."""
+        s, dt = self.settings, self.dt
+        p0 = self._start(start)
+        timing = FASTEST if fastest else None
+        if name == "home":
+            samples = self._plan_line("home", p0, self._check_point(s.home_position, "home position"), timing)
+
+            def describe_home(segs: tuple[Segment, ...]) -> str:
+                return "home: already there" if not segs else f"home in {(len(segs[0].samples) - 1) * dt:.3f} s"
+
+            return PlannedMotion("home", p0, () if samples is None else (("home", samples),), describe_home)
+        trajectory, first = self._motion_path(name)
+        approach = self._plan_line(f"{name} approach", p0, self._check_point(first, f"{name} start"), timing)
+        motion = self._planned_samples(self._fastest(trajectory) if fastest else trajectory)
+        parts = ((f"{name} approach", approach),) if approach is not None else ()
+
+        def describe(segs: tuple[Segment, ...]) -> str:
+            seg = segs[-1]
+            lead = "" if len(segs) == 1 else f"approach {(len(segs[0].samples) - 1) * dt:.3f} s, then "
+            return f"{name}: {lead}{(len(seg.samples) - 1) * dt:.3f} s from t = {seg.start_k * dt:.3f} s"
+
+        return PlannedMotion(name, p0, (*parts, (name, motion)), describe)
+
+    def prepare_pick(self, picker: ConveyorPicker, item: Item, start_k: int, start: Any = None) -> PlannedMotion:
+        """Plan the pick of a conveyor item (:meth:`ConveyorPicker.plan_pick`) starting at rest at
+        ``start`` (default: where the queue ends) at tick ``start_k`` (the item moves: the pick is
+        for that start only; :meth:`commit` queues it there). The item's time ``t_s`` is on the
+        control grid's time line (s). Raises as :meth:`submit_pick`."""
+        p0 = self._start(start)
+        pick = picker.plan_pick(item, start_k * self.dt, start=p0)
+        d0, d1 = pick.dwell_s
+        text = (f"pick item {item.index}: from t = {pick.t_start_s:.3f} s, meet at t = {pick.t_meet_s:.4f} s, "
+                f"dwell [{d0:.4f}, {d1:.4f}] s, placed by t = {pick.t_end_s:.3f} s")
+        return PlannedMotion(f"pick item {item.index}", p0, ((f"pick item {item.index}", pick.samples),),
+                             lambda segs: text, at_k=start_k)
 
     def submit_goal(self, goal: Any, k_now: int, duration_s: float | str | None = None, preempt: bool = False) -> str:
         """Queue a straight move to ``goal`` (m, base frame). Returns a one-line description.
@@ -308,7 +383,7 @@ class MotionSequencer:
             InputError: non-finite goal, duration neither 'fastest' nor in (0, ``max_move_s``]. UnreachableError:
             outside the workspace
             (the goal, or the straight line to it). LimitError / SingularityError: no duration
-            satisfies the limits (or the given one does not).
+            satisfies the limits (or the given one does not), or the queue is full.
         """
         g = self._check_point(goal, "goal")
         if preempt:
@@ -316,35 +391,12 @@ class MotionSequencer:
                 raise InputError("a preempting goal is always as fast as the limits allow (jerk-limited): give it no "
                                  f"duration, not {duration_s!r}")
             return self.preempt_goal(g, k_now, duration_s)
-        seg = self._plan_line("target", g, duration_s, k_now)
-        if seg is None:
-            return f"already at {np.round(g, 4).tolist()} m"
-        return (f"target {np.round(g, 4).tolist()} m in {(len(seg.samples) - 1) * self.dt:.3f} s, "
-                f"starting at t = {seg.start_k * self.dt:.3f} s")
+        return self.commit(self.prepare_goal(g, duration_s), k_now)
 
     def submit_motion(self, name: str, k_now: int, fastest: bool = False) -> str:
         """Queue a named motion (``home``, ``circle``, ``pick-place``), approach move included;
         ``fastest``: the motion and its approach at their time-optimal timing."""
-        s = self.settings
-        if name == "home":
-            seg = self._plan_line("home", self._check_point(s.home_position, "home position"),
-                                  "fastest" if fastest else None, k_now)
-            return "home: already there" if seg is None else f"home in {(len(seg.samples) - 1) * self.dt:.3f} s"
-        trajectory, start = self._motion_path(name)
-        return self._approach_then(name, start, trajectory, k_now, fastest)
-
-    def _approach_then(self, name: str, start: FloatArray, trajectory: Trajectory, k_now: int,
-                       fastest: bool = False) -> str:
-        saved = deque(self.queue)
-        try:
-            approach = self._plan_line(f"{name} approach", self._check_point(start, f"{name} start"),
-                                       "fastest" if fastest else None, k_now)
-            seg = self._enqueue(name, self._fastest(trajectory, ("motion", name)) if fastest else trajectory, k_now)
-        except DeltaError:
-            self.queue = saved  # all or nothing
-            raise
-        lead = "" if approach is None else f"approach {(len(approach.samples) - 1) * self.dt:.3f} s, then "
-        return f"{name}: {lead}{(len(seg.samples) - 1) * self.dt:.3f} s from t = {seg.start_k * self.dt:.3f} s"
+        return self.commit(self.prepare_motion(name, fastest), k_now)
 
     def submit_pick(self, picker: ConveyorPicker, item: Item, k_now: int) -> str:
         """Queue the pick of a conveyor item (:meth:`ConveyorPicker.plan_pick`): it starts when the
@@ -354,17 +406,9 @@ class MotionSequencer:
 
         Raises:
             SkippedItem: the item cannot be picked in time, or is outside the reachable zone.
-            LimitError / UnreachableError / SingularityError: the pick fails a check.
+            LimitError / UnreachableError / SingularityError: the pick fails a check, or the queue is full.
         """
-        if len(self.queue) >= self.settings.max_queue:
-            raise LimitError(f"motion queue is full ({self.settings.max_queue} motions waiting); "
-                             f"item {item.index} refused")
-        start_k = self._next_start(k_now)
-        pick = picker.plan_pick(item, start_k * self.dt, start=self.tail_position)
-        self.queue.append(Segment(f"pick item {item.index}", pick.samples, start_k))
-        d0, d1 = pick.dwell_s
-        return (f"pick item {item.index}: from t = {pick.t_start_s:.3f} s, meet at t = {pick.t_meet_s:.4f} s, "
-                f"dwell [{d0:.4f}, {d1:.4f}] s, placed by t = {pick.t_end_s:.3f} s")
+        return self.commit(self.prepare_pick(picker, item, self.next_start(k_now)), k_now)
 
     # ----- replacing the running motion --------------------------------------------------------
     def state_at(self, k: int) -> CartesianState:
@@ -495,4 +539,4 @@ class MotionSequencer:
         return p, v, a
 
 
-__all__ = ["MAX_MOVE_S", "MOTIONS", "MotionSequencer", "MotionSettings", "Segment"]
+__all__ = ["MAX_MOVE_S", "MOTIONS", "MotionSequencer", "MotionSettings", "PlannedMotion", "Segment"]

@@ -20,7 +20,7 @@ import threading
 import numpy as np
 import pytest
 
-from delta_control.sequencer import MotionSequencer, MotionSettings
+from delta_control.sequencer import MotionSequencer, MotionSettings, PlannedMotion
 from delta_control.trajectory import (
     CircleTrajectory,
     CubicSplineJointTrajectory,
@@ -212,23 +212,26 @@ def test_sequencer_fastest_goal_and_pick_place(thesis_robot: Robot) -> None:
     seq2, _ = _sequencer(thesis_robot)
     seq2.submit_goal([0.05, 0.05, -0.7], 0)  # automatic timing: half the tool speed limit
     assert len(timed.samples) < len(seq2.queue[-1].samples)
-    # as the trajectory node does it: the re-timing on another thread, then the submit takes it
-    work = seq.fastest_work(motion="pick-place")
-    assert work is not None
-    thread = threading.Thread(target=work)
+    # as the trajectory node does it: planned on another thread from where the queue ends, then queued
+    planned: list[PlannedMotion] = []
+    thread = threading.Thread(target=lambda: planned.append(seq.prepare_motion("pick-place", fastest=True,
+                                                                                 start=seq.tail_position)))
     thread.start()
     thread.join()
-    assert seq.fastest_work(motion="pick-place") is None  # approach and cycle are in the cache
-    seq.submit_motion("pick-place", 0, fastest=True)
+    assert [s.name for s in seq.queue] == ["target"]  # planning does not touch the queue
+    seq.commit(planned[0], 0)
     assert [s.name for s in seq.queue] == ["target", "pick-place approach", "pick-place"]
     assert len(seq.queue[-1].samples) * 1e-3 < 1.3  # 2 legs + dwell; 1.9 s at the fixed timing
-    # a refusal computed off the thread is raised by the submit, the queue unchanged
-    work = seq.fastest_work(goal=[0.3, 0.0, -0.45])  # shoulder_1 beyond joint_min_rad
-    assert work is not None
-    work()
+    assert seq.queue[1].start_k == seq.queue[0].end_k + 1 and seq.queue[2].start_k == seq.queue[1].end_k + 1
+    # a refusal is raised by the planning, the queue unchanged
     with pytest.raises(LimitError, match="joint limit exceeded: shoulder_1"):
-        seq.submit_goal([0.3, 0.0, -0.45], 0, duration_s="fastest")
+        seq.prepare_goal([0.3, 0.0, -0.45], duration_s="fastest")  # shoulder_1 beyond joint_min_rad
     assert [s.name for s in seq.queue] == ["target", "pick-place approach", "pick-place"]
+    # a plan whose start is no longer where the motions end (a stop came meanwhile) is refused
+    stale = seq.prepare_goal([0.0, 0.0, -0.7])
+    seq.halt(0)
+    with pytest.raises(InputError, match="was planned from"):
+        seq.commit(stale, 0)
 
 
 def test_sequencer_refuses_bad_fastest_requests_and_keeps_its_course(thesis_robot: Robot) -> None:

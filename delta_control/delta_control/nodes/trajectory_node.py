@@ -23,14 +23,21 @@ the stamp's time, as a vision system reports it) is planned at once as a pick
 dwell on it, place at ``conveyor_place_position``), queued behind the motions before it, or refused
 (``rejected #n: item i: ...``) when it cannot be picked in time or lies outside the reachable zone.
 
-Every request is planned and checked at once (:class:`delta_control.sequencer.MotionSequencer`):
-a NaN/inf, unreachable or infeasible one is rejected, logged and reported on
-``/delta/motion_status``; the robot keeps holding or finishing what it does. Accepted motions are
-queued and run one after the other.
+Every request is planned and checked (:class:`delta_control.sequencer.MotionSequencer`): a
+NaN/inf, unreachable or infeasible one is rejected, logged and reported on ``/delta/motion_status``;
+the robot keeps holding or finishing what it does. Accepted motions are queued and run one after
+the other.
 
-A ``fastest`` request is re-timed (TOPP-RA) on a planning thread, so the node keeps streaming
-while it plans (about a second of CPU for the pick-and-place cycle); requests that arrive
-meanwhile wait behind it in order, a ``stop`` or a preempting goal drops them (refused, with why).
+Planning runs on a planning thread (at a lower CPU priority), so the node keeps streaming
+set-points while a motion is planned (the circle's check on the 1 kHz grid takes ~0.5 s, longer
+than the realtime lead; a ``fastest`` pick-and-place cycle about a second): requests are planned
+one at a time, each from where the motions before it end, and queued (or refused) in the order
+they came, from the tick after the last one sent when their plan is ready. A conveyor pick meets a
+moving item, so it is planned for a start tick a margin after its planning will be done (twice
+the recent planning time), and planned again later if that tick has passed. A ``stop`` or a
+preempting goal acts at once (from the set-point's state at the next tick; jerk-limited online
+planning takes milliseconds) and drops the requests still waiting for their plan (refused, with
+why).
 
 Motions are refused while the control loop does not run (:class:`delta_control.loop_monitor.LoopMonitor`:
 lockstep: ``/clock`` has not advanced for a second; realtime: the plant node's ``/diagnostics``
@@ -59,9 +66,13 @@ its controller, so a lockstep run over DDS reproduces the in-process run.
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -73,7 +84,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from delta_control.loop_monitor import PLANT_STATUS_NAME, LoopMonitor
-from delta_control.sequencer import MOTIONS, MotionSequencer, MotionSettings
+from delta_control.sequencer import MOTIONS, MotionSequencer, MotionSettings, PlannedMotion
 from delta_control.trajectory.time_optimal import FASTEST
 from delta_description import load_robot
 from delta_description.errors import DeltaError, InputError
@@ -91,7 +102,48 @@ from delta_kinematics import DeltaKinematics
 NODE_NAME = "trajectory_node"
 #: a conveyor item's stamp may differ from the node's time by at most this much, s
 ITEM_STAMP_MAX_AGE_S = 60.0
+#: a conveyor pick is planned to start this many times its expected planning time after now (it
+#: meets a moving item, so it is planned for one start), and planned again, later, if that passed
+PICK_PLAN_MARGIN = 1.5
+#: the planning time of the first pick, before one was measured, s (~0.15 s of CPU at 1 kHz)
+PICK_PLAN_GUESS_S = 0.2
+#: plans of one pick at most (then it is refused with the start it missed)
+PICK_PLAN_ATTEMPTS = 3
+#: realtime: the planning thread runs this much nicer than the node's streaming (the plant's wall-clock
+#: loop goes first on 2 cores; in lockstep the suite takes every core it gets, and a nicer planner
+#: would only start motions later)
+PLANNING_NICE = 5
 _PI = math.pi
+
+#: plans a request: ``prepare(start, start_k)`` from where the queued motions end, for tick start_k
+Prepare = Callable[[Any, int], PlannedMotion]
+
+
+@dataclass
+class _Request:
+    """A motion request waiting for its plan (the first one is being planned)."""
+
+    what: str
+    prepare: Prepare
+    pick: bool = False
+    attempts: int = 0
+    started_k: int = 0
+    future: Future[PlannedMotion] | None = None
+
+
+def _seq(seq: MotionSequencer | None) -> MotionSequencer:
+    if seq is None:  # pragma: no cover - requests are refused in scenario mode before planning
+        raise InputError("the node is playing a scenario")
+    return seq
+
+
+def _lower_priority() -> None:
+    """The planning thread's initializer: nice it by PLANNING_NICE (Linux: per thread; allowed to anyone)."""
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + PLANNING_NICE)
+    except (AttributeError, OSError):  # not Linux, or refused: plan at the node's priority
+        pass
 
 PARAMS = [
     ParamSpec("robot", str, "robot description: a YAML file path or a packaged robot name"),
@@ -166,8 +218,8 @@ class TrajectoryNode(Node):
             if p["check_torque"]:
                 from delta_sim.dynamics import DeltaDynamics
 
-                dynamics = DeltaDynamics(self.robot)
-            self.dynamics = dynamics
+                dynamics = DeltaDynamics(self.robot)  # preempting goals and stops, on this thread
+                self.dynamics = DeltaDynamics(self.robot)  # the planning thread's (picks too)
             settings = MotionSettings(
                 home_position=tuple(self.kin.forward(np.asarray(p["home_position_rad"]))),
                 circle_center=tuple(p["circle_center"]), pick_position=tuple(p["pick_position"]),
@@ -176,7 +228,7 @@ class TrajectoryNode(Node):
                 speed_fraction=p["speed_fraction"], min_move_s=p["min_move_s"],
                 fastest_torque_margin=p["fastest_torque_margin"])
             start = self.kin.forward(np.asarray(p["initial_position_rad"]))
-            self.sequencer = MotionSequencer(self.robot, self.kin, self.dt, settings, start, dynamics)
+            self.sequencer = MotionSequencer(self.robot, self.kin, self.dt, settings, start, dynamics, self.dynamics)
         self.last_published_k = -1
         self.last_clock_k = -1
         self.t0_wall_ns: int | None = None
@@ -198,12 +250,15 @@ class TrajectoryNode(Node):
             self.create_timer(self.dt * self.chunk, self._on_timer)
         self.create_timer(0.1, self._report_idle)
         self.create_timer(0.1, self._watch_loop)
-        # 'fastest' requests are re-timed (TOPP-RA, ~1 s of CPU for the pick-and-place cycle) on a
-        # thread of their own, so this node keeps streaming set-points meanwhile (in lockstep a
-        # silent node would leave the controller holding while simulated time runs on); requests
-        # that come while one is planned wait behind it, in order
-        self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fastest")
-        self._waiting: deque[tuple[Future[None] | None, str, Any]] = deque()
+        # every motion is planned (feasibility check on the control grid, TOPP-RA for 'fastest': at
+        # 1 kHz ~0.5-1 s of CPU for the circle) on a thread of its own, so this node keeps streaming
+        # set-points meanwhile (realtime: the lead is 0.2 s; lockstep: a silent node would leave the
+        # controller holding while simulated time runs on); requests wait behind it, in order
+        self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planning",
+                                           initializer=None if self.lockstep else _lower_priority)
+        self._waiting: deque[_Request] = deque()
+        #: how many ticks the set-points went on while a pick was planned (recent maximum, decaying)
+        self._pick_plan_ticks = PICK_PLAN_GUESS_S / self.dt
         self._wake = self.create_guard_condition(self._planned)  # triggered by the planning thread
         self.was_idle = True
         self._status("idle")
@@ -228,45 +283,95 @@ class TrajectoryNode(Node):
     def _status(self, text: str) -> None:
         self.pub_status.publish(String(data=text))
 
-    def _submit_fastest(self, what: str, fn: Any, work: Any) -> None:
-        """A 'fastest' request: ``work`` (:meth:`MotionSequencer.fastest_work`) runs on the planning
-        thread, then :meth:`_submit` queues the motion from the planned result."""
-        if self.sequencer is None or work is None:
-            self._submit(what, fn)
+    def _request(self, what: str, prepare: Prepare, pick: bool = False) -> None:
+        """A motion request: planned on the planning thread (``prepare(start, start_k)`` with the
+        point where the queued motions end and the tick the motion would start at), queued on this
+        thread in request order once it is planned (:meth:`_planned`)."""
+        if not self._waiting:  # nothing ahead of it: refuse at once what cannot be planned now
+            why = ("the node is playing a scenario" if self.sequencer is None else
+                   self._loop_problem())
+            if why is not None:
+                self.requests += 1
+                self._reject(self.requests, what, why)
+                return
+        self._waiting.append(_Request(what, prepare, pick))
+        if len(self._waiting) == 1:
+            self._plan_head()
+
+    def _loop_problem(self) -> str | None:
+        why = self.monitor.problem(time.monotonic())
+        return None if why is None else f"the control loop is not running: {why}"
+
+    def _plan_head(self) -> None:
+        """Start planning the first waiting request from where the queue ends now (everything
+        before it is queued or refused, so that is where it starts)."""
+        seq = self.sequencer
+        if not self._waiting or seq is None:
             return
-        future = self._planner.submit(work)
-        self._waiting.append((future, what, fn))
-        future.add_done_callback(lambda _: self._wake.trigger())
+        head = self._waiting[0]
+        k_now = max(self.last_published_k, 0)
+        k_start = seq.next_start(k_now)
+        if head.pick:  # it meets a moving item: plan it for a start after its planning will be done
+            k_start += math.ceil(PICK_PLAN_MARGIN * self._pick_plan_ticks)
+        head.started_k = k_now
+        head.future = self._planner.submit(head.prepare, seq.tail_position, k_start)
+        head.future.add_done_callback(lambda _: self._wake.trigger())
 
     def _planned(self) -> None:
-        """Submit the waiting requests whose planning is done, in order."""
-        while self._waiting:
-            future, what, fn = self._waiting[0]
-            if future is not None and not future.done():
+        """Queue (or refuse) the waiting requests whose planning is done, in order."""
+        seq = self.sequencer
+        while self._waiting and seq is not None:
+            head = self._waiting[0]
+            future = head.future
+            if future is None or not future.done():
                 return
             self._waiting.popleft()
-            self._submit(what, fn, in_order=True)
+            try:
+                planned = future.result()
+            except DeltaError as exc:
+                self._resolve(head.what, None, str(exc))
+            else:
+                k_now = max(self.last_published_k, 0)
+                if head.pick:  # how far the set-points went on while it was planned, ticks
+                    self._pick_plan_ticks = max(0.9 * self._pick_plan_ticks, float(k_now - head.started_k))
+                if (planned.at_k is not None and planned.at_k < seq.next_start(k_now)
+                        and head.attempts < PICK_PLAN_ATTEMPTS - 1):  # planning outlasted the margin: again
+                    head.attempts += 1
+                    self.get_logger().info(f"{head.what}: planned to start at t = {planned.at_k * self.dt:.3f} s, "
+                                           f"ready at t = {k_now * self.dt:.3f} s: planning it again, later")
+                    self._waiting.appendleft(head)
+                else:
+                    self._resolve(head.what, planned, "")
+            self._plan_head()
 
-    def _drop_waiting(self, why: str) -> None:
-        while self._waiting:
-            future, what, _ = self._waiting.popleft()
-            if future is not None:
-                future.cancel()
-            self.requests += 1
-            self._reject(self.requests, what, why)
+    def _resolve(self, what: str, planned: PlannedMotion | None, why: str) -> None:
+        """Queue a planned request (or refuse it, saying ``why``) under the next request number."""
+        self.requests += 1
+        n = self.requests
+        why = self._loop_problem() or why
+        if planned is not None and not why and self.sequencer is not None:
+            try:
+                desc = self.sequencer.commit(planned, max(self.last_published_k, 0))
+            except DeltaError as exc:
+                why = str(exc)
+            else:
+                self.was_idle = False
+                self.get_logger().info(f"accepted #{n}: {desc}")
+                self._status(f"accepted #{n}: {desc}")
+                return
+        self._reject(n, what, why)
 
-    def _submit(self, what: str, fn: Any, in_order: bool = False) -> None:
-        if self._waiting and not in_order:  # behind a request still being planned
-            self._waiting.append((None, what, fn))
-            return
+    def _immediate(self, what: str, fn: Callable[[MotionSequencer, int], str], check_loop: bool = True) -> None:
+        """A request that acts at the next tick from the set-point's state there (a preempting goal,
+        ``stop``): done here at once (jerk-limited online planning, milliseconds), not queued."""
         self.requests += 1
         n = self.requests
         if self.sequencer is None:
             self._reject(n, what, "the node is playing a scenario")
             return
-        why = self.monitor.problem(time.monotonic())
+        why = self._loop_problem() if check_loop else None
         if why is not None:
-            self._reject(n, what, f"the control loop is not running: {why}")
+            self._reject(n, what, why)
             return
         try:
             desc = fn(self.sequencer, max(self.last_published_k, 0))
@@ -277,13 +382,22 @@ class TrajectoryNode(Node):
         self.get_logger().info(f"accepted #{n}: {desc}")
         self._status(f"accepted #{n}: {desc}")
 
+    def _drop_waiting(self, why: str) -> None:
+        while self._waiting:
+            head = self._waiting.popleft()
+            if head.future is not None:
+                head.future.cancel()  # the one being planned finishes on its thread, unused
+            self.requests += 1
+            self._reject(self.requests, head.what, why)
+
     def _reject(self, n: int, what: str, why: str) -> None:
         self.get_logger().error(f"rejected #{n} ({what}): {why}; the robot keeps its course")
         self._status(f"rejected #{n}: {what}: {why}")
 
     def _on_target(self, msg: Point) -> None:
         goal = point_array(msg)
-        self._submit(f"target {goal.tolist()}", lambda s, k: s.submit_goal(goal, k))
+        seq = self.sequencer
+        self._request(f"target {goal.tolist()}", lambda start, k: _seq(seq).prepare_goal(goal, start=start))
 
     def _on_target_timed(self, msg: MultiDOFJointTrajectory) -> None:
         try:
@@ -302,13 +416,13 @@ class TrajectoryNode(Node):
             self._reject(self.requests, f"target {goal.tolist()}", f"unknown goal option(s) {unknown} in joint_names; "
                          f"known: ['{FASTEST}']")
             return
+        seq = self.sequencer
         if FASTEST in options:
-            work = None if self.sequencer is None else self.sequencer.fastest_work(goal=goal)
-            self._submit_fastest(f"target {goal.tolist()} fastest",
-                                 lambda s, k: s.submit_goal(goal, k, duration_s=FASTEST), work)
+            self._request(f"target {goal.tolist()} fastest",
+                          lambda start, k: _seq(seq).prepare_goal(goal, FASTEST, start=start))
             return
-        self._submit(f"target {goal.tolist()} in {duration:g} s",
-                     lambda s, k: s.submit_goal(goal, k, duration_s=duration if duration > 0 else None))
+        self._request(f"target {goal.tolist()} in {duration:g} s",
+                      lambda start, k: _seq(seq).prepare_goal(goal, duration if duration > 0 else None, start=start))
 
     def _on_target_preempt(self, msg: MultiDOFJointTrajectory) -> None:
         try:
@@ -319,8 +433,8 @@ class TrajectoryNode(Node):
             return
         goal, duration = p[0], offsets[0] * 1e-9
         self._drop_waiting("replaced by a preempting target before it was planned")
-        self._submit(f"target {goal.tolist()} now",
-                     lambda s, k: s.submit_goal(goal, k, duration_s=duration if duration > 0 else None, preempt=True))
+        timing = duration if duration > 0 else None
+        self._immediate(f"target {goal.tolist()} now", lambda s, k: s.submit_goal(goal, k, timing, preempt=True))
 
     def _on_motion(self, msg: String) -> None:
         words = msg.data.split()
@@ -333,30 +447,15 @@ class TrajectoryNode(Node):
             return
         if name == "stop":  # the fastest jerk-limited stop (even while the loop is stalled: it only slows)
             self._drop_waiting("stopped before it was planned")
-            self.requests += 1
-            n = self.requests
-            if self.sequencer is None:
-                self._reject(n, "stop", "the node is playing a scenario")
-                return
-            try:
-                desc = self.sequencer.halt(max(self.last_published_k, 0))
-            except DeltaError as exc:
-                self._reject(n, "stop", str(exc))
-                return
-            self.was_idle = False
-            self.get_logger().info(f"accepted #{n}: {desc}")
-            self._status(f"accepted #{n}: {desc}")
+            self._immediate("stop", lambda s, k: s.halt(k), check_loop=False)
             return
         if name not in MOTIONS:
             self.requests += 1
             self._reject(self.requests, f"motion {name!r}", f"unknown motion; known: {[*MOTIONS, 'stop']}")
             return
-        what = f"motion {name}{' ' + FASTEST if fastest else ''}"
-        if fastest:
-            work = None if self.sequencer is None else self.sequencer.fastest_work(motion=name)
-            self._submit_fastest(what, lambda s, k: s.submit_motion(name, k, fastest=True), work)
-            return
-        self._submit(what, lambda s, k: s.submit_motion(name, k))
+        seq = self.sequencer
+        self._request(f"motion {name}{' ' + FASTEST if fastest else ''}",
+                      lambda start, k: _seq(seq).prepare_motion(name, fastest, start=start))
 
     # ----- conveyor ------------------------------------------------------------------------------
     def _on_belt(self, msg: Vector3Stamped) -> None:
@@ -406,8 +505,8 @@ class TrajectoryNode(Node):
             self.requests += 1
             self._reject(self.requests, what, str(exc))
             return
-        picker = self.picker
-        self._submit(what, lambda s, k: s.submit_pick(picker, item, k))
+        picker, seq = self.picker, self.sequencer
+        self._request(what, lambda start, k: _seq(seq).prepare_pick(picker, item, k, start=start), pick=True)
 
     def _report_idle(self) -> None:
         if self.sequencer is None or self.was_idle:
