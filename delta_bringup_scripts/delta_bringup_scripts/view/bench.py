@@ -65,8 +65,11 @@ def _cpu_s(proc: subprocess.Popen[str] | None) -> float:
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="delta bench view", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--pairs", type=int, default=3, help="phase pairs (without, with the view; default 3)")
-    parser.add_argument("--phase", type=float, default=15.0, metavar="S", help="measured wall time per phase")
+    parser.add_argument("--pairs", type=int, default=6,
+                        help="phase pairs (without, with the view; default 6: this machine swings between phases by as "
+                             "much as the effect, so many short pairs and their median)")
+    parser.add_argument("--phase", type=float, default=8.0, metavar="S",
+                        help="measured wall time per phase (default 8)")
     parser.add_argument("--warmup", type=float, default=3.0, metavar="S", help="settling time before each phase")
     parser.add_argument("--client", choices=("layout", "all", "none"), default="layout",
                         help="what the Foxglove client subscribes: the shipped layout's topics (default), every "
@@ -176,5 +179,9 @@ def main(argv: list[str]) -> int:
     on = [r["steps_per_s"] for r in rows if r["view"]]
     if off and on:
         mo, mn = sum(off) / len(off), sum(on) / len(on)
-        print(f"lockstep steps/s: without view {mo:.1f}, with view {mn:.1f} ({(mn / mo - 1) * 100:+.1f} %)", flush=True)
+        change = sorted((b / a - 1) * 100 for a, b in zip(off, on, strict=False))
+        mid = len(change) // 2
+        median = change[mid] if len(change) % 2 else 0.5 * (change[mid - 1] + change[mid])
+        print(f"lockstep steps/s: without view {mo:.1f}, with view {mn:.1f} ({(mn / mo - 1) * 100:+.1f} % of the "
+              f"means); per pair: median {median:+.1f} %, from {change[0]:+.1f} to {change[-1]:+.1f} %", flush=True)
     return 0
