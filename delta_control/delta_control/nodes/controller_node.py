@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from numpy.typing import NDArray
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -137,7 +138,7 @@ class ControllerNode(Node):
         if self.last_answer is not None and self.last_answer[0] == t_ns:
             self.pub.publish(self.last_answer[1])  # the plant re-sent: our answer was lost
             return
-        sample = JointSample(t_ns * 1e-9, q, np.nan_to_num(qd), np.nan_to_num(effort))
+        sample = JointSample(t_ns * 1e-9, _zero_nan(q), _zero_nan(qd), _zero_nan(effort))
         if not self.lockstep:  # the set-point for this state's stamp (sent ahead by the trajectory node)
             ref = self.setpoints.at(t_ns)
             self.setpoints.prune_before(t_ns)
@@ -209,6 +210,15 @@ class ControllerNode(Node):
         self.pub_diag.publish(diagnostic_array(
             self.get_clock().now().to_msg(), "delta: controller", "delta_control", level, message,
             [("dropped", self.rejected), ("fallbacks", self.fallbacks)]))
+
+
+def _zero_nan(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``a`` with NaN (an absent JointState field) as 0; ``a`` itself, read-only, when it has none: the
+    per-tick path, where ``np.nan_to_num`` and the copy ``JointSample`` then makes cost ~15 us."""
+    if not np.isfinite(a).all():
+        a = np.nan_to_num(a)
+    a.setflags(write=False)
+    return a
 
 
 def main(argv: list[str] | None = None) -> int:
