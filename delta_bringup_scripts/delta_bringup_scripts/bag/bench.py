@@ -47,12 +47,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from delta_bringup_scripts.cpu import cpu_time_s
+
 TOPIC = "/delta/bench"
 TYPE = "sensor_msgs/msg/JointState"
 #: nanosec = publisher index * STRIDE + k (k < STRIDE messages per publisher and phase).
 STRIDE = 100_000_000
 _STAMP = struct.Struct("<iI")  # header.stamp (sec, nanosec) right after the 4-byte CDR encapsulation
-_TICK = os.sysconf("SC_CLK_TCK")
 
 
 def joint_state_cdr(joints: int = 6) -> bytes:
@@ -73,23 +74,13 @@ def stamp_of(data: bytes) -> tuple[int, int]:
     return int(sec), int(nsec)
 
 
-def _cpu_s(pid: int, tid: int | None = None) -> float:
-    """User + system CPU time of a process (or one of its threads) so far, s; 0 once it is gone."""
-    path = f"/proc/{pid}/stat" if tid is None else f"/proc/{pid}/task/{tid}/stat"
-    try:
-        fields = Path(path).read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / _TICK
-
-
 def _all_cpu() -> dict[int, float]:
     """pid -> CPU time so far (s) of every process on the machine (what else is using the cores;
     ``/proc/stat`` misses ticks on this VM, the per-process counts agree with each other)."""
     out: dict[int, float] = {}
     for entry in os.listdir("/proc"):
         if entry.isdigit():
-            out[int(entry)] = _cpu_s(int(entry))
+            out[int(entry)] = cpu_time_s(int(entry))
     return out
 
 
@@ -506,10 +497,10 @@ def _over_dds(args: argparse.Namespace, env: dict[str, str], tmp: Path) -> int:
             while (rest := t0 - time.monotonic()) > 0:
                 time.sleep(rest)
             m0, w0 = _all_cpu(), time.monotonic()
-            r0, main0 = _cpu_s(rec.pid), _cpu_s(rec.pid, rec.pid)
+            r0, main0 = cpu_time_s(rec.pid), cpu_time_s(rec.pid, rec.pid)
             time.sleep(args.phase + args.gap - 0.05)
             m1, w1 = _all_cpu(), time.monotonic()
-            r1, main1 = _cpu_s(rec.pid), _cpu_s(rec.pid, rec.pid)
+            r1, main1 = cpu_time_s(rec.pid), cpu_time_s(rec.pid, rec.pid)
             cpu.append({"rec": r1 - r0, "main": main1 - main0, "span": w1 - w0,
                         "machine": _cores_used(m0, m1, w1 - w0)})
         results: list[list[dict[str, Any]]] = []

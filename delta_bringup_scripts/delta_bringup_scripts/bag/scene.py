@@ -104,14 +104,6 @@ class SceneResult:
         return "\n".join(lines)
 
 
-def _thin(points: Any, n: int) -> Any:
-    import numpy as np
-
-    if points is None or len(points) <= n:
-        return points
-    return points[np.linspace(0, len(points) - 1, n).round().astype(int)]
-
-
 def trail_markers(desired: Any, measured: Any, stamp_ns: int, frame_id: str = "base_link") -> Any:
     """A MarkerArray of the two tool paths (``(N, 3)`` m, or ``None``: that line is deleted)."""
     from builtin_interfaces.msg import Time
@@ -169,7 +161,7 @@ def scene_topics(bag: Bag, robot: Any, settings: SceneSettings = SceneSettings()
     from delta_bringup_scripts.bag.analyze import _js_value
     from delta_bringup_scripts.view.figure import robot_figure
     from delta_bringup_scripts.view.markers import robot_markers
-    from delta_bringup_scripts.view.state import ViewState
+    from delta_bringup_scripts.view.state import ViewState, thin
 
     state = ViewState(robot, settings.trail_s)
     frame_ns, trail_ns = round(NS / settings.rate_hz), round(NS / settings.trail_rate_hz)
@@ -208,8 +200,8 @@ def scene_topics(bag: Bag, robot: Any, settings: SceneSettings = SceneSettings()
         if t >= next_trail:
             next_trail = _next(next_trail, t, trail_ns)
             desired, measured = state.trails()
-            trails.append((t, bytes(serialize_message(trail_markers(_thin(desired, settings.trail_points),
-                                                                    _thin(measured, settings.trail_points),
+            trails.append((t, bytes(serialize_message(trail_markers(thin(desired, settings.trail_points),
+                                                                    thin(measured, settings.trail_points),
                                                                     stamp))), t))
     qos = [qos_profile_dict(history="unknown", depth=0)]
     return [ExtraTopic(ROBOT_MARKERS, MARKER_ARRAY, frames, qos),

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -25,6 +24,8 @@ import threading
 import time
 from pathlib import Path
 from typing import Any
+
+from delta_bringup_scripts.cpu import cpu_time_s
 
 JS = Path(__file__).resolve().parents[3] / "tests" / "js"
 
@@ -53,14 +54,7 @@ def _wait_line(lines: list[str], pattern: str, timeout_s: float, proc: subproces
 
 
 def _cpu_s(proc: subprocess.Popen[str] | None) -> float:
-    """CPU time (user + system, every thread) of a running child process, s (Linux ``/proc``)."""
-    if proc is None:
-        return 0.0
-    try:
-        fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return 0.0 if proc is None else cpu_time_s(proc.pid)
 
 
 def main(argv: list[str]) -> int:

@@ -68,7 +68,7 @@ from delta_bringup_scripts.view import scene as sc
 from delta_bringup_scripts.view.client_input import MOTIONS, client_request
 from delta_bringup_scripts.view.figure import robot_figure
 from delta_bringup_scripts.view.scene_wire import SceneWire, protobuf_channel
-from delta_bringup_scripts.view.state import ViewState
+from delta_bringup_scripts.view.state import ViewState, thin
 from delta_description import Robot, load_robot
 from delta_description.errors import DeltaError, InputError
 from delta_description.ros.cdr import decode_cartesian_setpoint, decode_joint_state
@@ -443,7 +443,7 @@ class ViewNode(Node):
             if tf:
                 self.tf_channel.log(self.wire.transforms(th, now_ns), log_time=now_ns)
             if trails:
-                desired, measured = (_thin(a, TRAIL_POINTS) for a in self.state.trails())
+                desired, measured = (thin(a, TRAIL_POINTS) for a in self.state.trails())
                 self.trails_channel.log(self.wire.trails(now_ns, desired, measured), log_time=now_ns)
             if markers and self.pub_markers is not None:
                 from delta_bringup_scripts.view.markers import robot_markers
@@ -489,14 +489,6 @@ class ViewNode(Node):
     def close(self) -> None:
         self.server.stop()
         self.destroy_node()
-
-
-def _thin(points: Any, most: int) -> Any:
-    """Every k-th row of ``points`` (None stays None) so at most ``most`` remain, the last one kept."""
-    if points is None or len(points) <= most:
-        return points
-    k = -(-len(points) // most)
-    return points[::-1][::k][::-1]
 
 
 _TRIGGER_SCHEMA = foxglove.ServiceSchema(

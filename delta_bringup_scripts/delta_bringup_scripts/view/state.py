@@ -99,3 +99,14 @@ class ViewState:
         m = [p for t, p in self._measured if lo <= t <= now]
         d = [p for t, p in self._desired if lo <= t <= now]
         return (np.stack(d) if len(d) >= 2 else None), (np.stack(m) if len(m) >= 2 else None)
+
+
+def thin(points: FloatArray | None, most: int) -> FloatArray | None:
+    """Every k-th row of a trail ``points`` (``None`` stays ``None``) so that at most ``most`` remain, the
+    newest row always kept (the live view's and a bag's scene draw at most this many points a line)."""
+    if points is None or len(points) <= most:
+        return points
+    k = -(-len(points) // most)
+    out: FloatArray = points[::-1][::k][::-1]
+    return out
+
