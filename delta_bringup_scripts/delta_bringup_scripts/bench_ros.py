@@ -168,49 +168,181 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _hw_measure(args: argparse.Namespace, env: dict[str, str]) -> None:
-    """``delta driver-emulator`` + ``delta hw`` + ``delta circle`` (N runs), as a user runs them; the
-    circle's RMS / median / max, each process's CPU share, and the lockstep figure of the circle."""
+def _true_circle_error(trace: list[tuple[float, ...]], setpoints: list[bytes], wall_minus_mono_s: float,
+                       t0: float, t1: float) -> np.ndarray:
+    """|FK(true joint angles) - desired tool position| (m) at each emulated STATUS between
+    monotonic times ``t0`` and ``t1``: the emulator's own angles (no encoder, no stamp) against the
+    Cartesian set-points interpolated at the instant the boards sampled them."""
+    from delta_bringup_scripts.bag.analyze import interpolate_at
+    from delta_description import load_robot
+    from delta_description.ros.cdr import decode_cartesian_setpoint
+    from delta_kinematics import DeltaKinematics
+
+    stamps: list[np.ndarray] = []
+    points: list[np.ndarray] = []
+    for data in setpoints:
+        t_ns, offsets, pos, _, _ = decode_cartesian_setpoint(data)
+        stamps.append(t_ns + offsets)
+        points.append(pos)
+    if not stamps:
+        return np.zeros(0)
+    ts = np.concatenate(stamps)
+    ps = np.concatenate(points)
+    order = np.argsort(ts, kind="stable")
+    ts, ps = ts[order], ps[order]
+    keep = np.append(np.diff(ts) > 0, True)  # a re-sent stamp: the newest
+    ts, ps = ts[keep], ps[keep]
+    rec = [r for r in trace if t0 <= r[0] <= t1]
+    if not rec:
+        return np.zeros(0)
+    t_mono = np.array([r[0] for r in rec])
+    theta = np.array([r[3] for r in rec])
+    at = np.round((t_mono + wall_minus_mono_s) * 1e9).astype(np.int64)
+    period = int(np.median(np.diff(ts))) if ts.size > 1 else 1
+    desired = interpolate_at(ts, ps, at, period + period // 2)
+    ok = np.isfinite(desired).all(axis=1)
+    kin = DeltaKinematics.from_robot(load_robot("thesis_delta"))
+    tool = kin.forward(theta[ok], strict=False)
+    return np.asarray(np.linalg.norm(tool - desired[ok], axis=1))
+
+
+def _hw_measure(args: argparse.Namespace, env: dict[str, str], flags: list[str]) -> None:
+    """``delta driver-emulator`` + ``delta hw [FLAGS]`` + ``delta circle`` (N runs), as a user runs
+    them; the circle's RMS / median / max as ``delta circle`` prints them (measured readings at
+    their stamps), the *true* error of the same circle (the emulator's joint angles at each STATUS,
+    ``DELTA_EMU_TRACE``, against the set-points at that instant), each process's CPU share, and the
+    plant node's look-ahead and loop compute time (its diagnostics)."""
     import os
+    import pickle
     import re
     import tempfile
 
     from delta_bringup_scripts.cli_process import DeltaProcess, run_delta
+    from delta_bringup_scripts.commands.driver_emulator import TRACE_ENV
 
     link = os.path.join(tempfile.gettempdir(), f"ttyDELTA-bench-{os.getpid()}")
-    emu = DeltaProcess(["driver-emulator", "--link", link], env)
+    trace_file = _scratch("hw_trace") / "trace.pkl"
+    emu = DeltaProcess(["driver-emulator", "--link", link], {**env, TRACE_ENV: str(trace_file)})
     hw: DeltaProcess | None = None
+    cart = _SetpointRecorder()
+    circles: list[tuple[float, float]] = []
+    wall_minus_mono = time.time() - time.monotonic()
     try:
         emu.expect(r"driver boards on (\S+)", 30.0)
         rate = [] if args.hw_rate is None else ["--rate", f"{args.hw_rate:g}"]
-        hw = DeltaProcess(["hw", "--port", link, *rate], env)
+        hw = DeltaProcess(["hw", "--port", link, *rate, *flags], env)
         hw.expect("Ctrl-C to stop", 120.0)
         shown = next((x for x in hw.lines if x.startswith("delta hw: plant node")), "")
-        _say(f"  hw: {shown.strip()}")
+        _say(f"  hw {' '.join(flags) or '(defaults)'}: {shown.strip()}")
         out = run_delta(["target", "0.05", "0.05", "-0.7", "--timeout", "60"], env, 90.0)
         m = re.search(r"final error ([0-9.]+) mm", out.stdout)
         _say(f"    target: final error {m.group(1) if m else '?'} mm")
         pids = {"emulator": emu.proc.pid, **hw.pids()}
         for k in range(args.circles):
             cpu0 = {n: _cpu_s(p) for n, p in pids.items()}
+            cart.start()
             t0 = time.monotonic()
             out = run_delta(["circle", "--timeout", "60"], env, 120.0)
-            wall = time.monotonic() - t0
+            t1 = time.monotonic()
+            wall = t1 - t0
             cpu = {n: (_cpu_s(p) - cpu0[n]) / wall * 100.0 for n, p in pids.items()}
             m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
             res = (f"RMS {m.group(2)} mm, median {m.group(3)} mm, max {m.group(4)} mm ({m.group(1)} samples)"
                    if m else f"no result (exit {out.returncode}): {out.stdout[-300:]} {out.stderr[-300:]}")
             _say(f"    circle {k + 1}: {res}")
             _say("      CPU over the circle, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
+            cart.stop()
+            circles.append((t0, t1))
+        diag = cart.plant_diagnostics()
+        if diag:
+            _say(f"    plant node: {diag}")
     finally:
         if hw is not None:
             hw.stop()
         emu.stop()
+        cart.close()
+    if trace_file.exists():
+        trace = pickle.loads(trace_file.read_bytes())
+        for k, (t0, t1) in enumerate(circles):
+            e = _true_circle_error(trace, cart.chunks[k], wall_minus_mono, t0, t1) * 1e3
+            if e.size:
+                _say(f"    circle {k + 1}, true error (emulated angles at each STATUS vs the set-point then): "
+                     f"RMS {np.sqrt(np.mean(e**2)):.4f} mm, median {np.median(e):.4f} mm, max {e.max():.4f} mm "
+                     f"({e.size} statuses)")
+
+
+class _SetpointRecorder:
+    """The Cartesian set-point chunks (raw CDR) of each circle, and the plant node's newest
+    diagnostics values, in a node of its own (its own context: the probe's spinner is not spun here)."""
+
+    def __init__(self) -> None:
+        import threading
+
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+        from delta_description.ros import interfaces as ifc
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("delta_bench_setpoints", context=self.context, start_parameter_services=False)
+        self.chunks: list[list[bytes]] = []
+        self._current: list[bytes] | None = None
+        self._diag: dict[str, str] = {}
+        self.node.create_subscription(MultiDOFJointTrajectory, ifc.CARTESIAN_SETPOINT, self._on_chunk,
+                                      ifc.CONTROL_QOS, raw=True)
+        self.node.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, self._on_diag, 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        import contextlib
+
+        with contextlib.suppress(Exception):
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.1)
+
+    def _on_chunk(self, data: bytes) -> None:
+        if self._current is not None:
+            self._current.append(data)
+
+    def _on_diag(self, msg: object) -> None:
+        for st in getattr(msg, "status", []):
+            if st.name == "delta: plant":
+                self._diag = {kv.key: kv.value for kv in st.values}
+
+    def start(self) -> None:
+        self._current = []
+
+    def stop(self) -> None:
+        time.sleep(0.3)  # the last chunks in flight
+        self.chunks.append(self._current or [])
+        self._current = None
+
+    def plant_diagnostics(self) -> str:
+        keys = ("lookahead_ms", "loop_compute_ms", "reading_age_ms", "ping_rtt_best_ms")
+        return ", ".join(f"{k} {self._diag[k]}" for k in keys if k in self._diag)
+
+    def close(self) -> None:
+        import contextlib
+
+        self.context.try_shutdown()
+        self._thread.join(timeout=2.0)
+        with contextlib.suppress(Exception):
+            self.node.destroy_node()
+
+
+def _lockstep_limit(controller: str) -> None:
     from delta_control.scenarios import run_scenario
 
-    ref = run_scenario("thesis-circle", args.controller)
+    ref = run_scenario("thesis-circle", controller)
     err = np.linalg.norm(ref.log.cartesian_true - ref.log.reference.cartesian_position, axis=1) * 1e3
-    _say(f"    the limit: the same circle in lockstep (delta run thesis-circle --controller {args.controller}): "
+    _say(f"    the limit: the same circle in lockstep (delta run thesis-circle --controller {controller}): "
          f"RMS {np.sqrt(np.mean(err**2)):.4f} mm, median {np.median(err):.4f} mm, max {err.max():.4f} mm")
 
 
@@ -225,6 +357,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hw-rate", type=float, default=None, metavar="HZ",
                         help="delta hw rate for the hw measurement (default: delta hw's own default)")
     parser.add_argument("--circles", type=int, default=3, metavar="N", help="delta circle runs on delta hw (default 3)")
+    parser.add_argument("--hw-variant", action="append", default=None, metavar="FLAGS",
+                        help="delta hw flags of one variant of the hw measurement, e.g. \"--reading-stamp arrival "
+                             "--no-delay-compensation\" (repeat to compare variants in one run; '' = the defaults; "
+                             "default: the defaults only)")
     args = parser.parse_args(argv)
     import rclpy
 
@@ -306,7 +442,9 @@ def main(argv: list[str] | None = None) -> int:
                 _run_command(["sim", "--mode", "realtime", "--rate", f"{args.rate:g}", "--controller", args.controller,
                               "--record", str(_scratch("realtime"))], env, realtime_measure)
             if args.only in (None, "hw"):
-                _hw_measure(args, env)
+                for variant in args.hw_variant or [""]:
+                    _hw_measure(args, env, variant.split())
+                _lockstep_limit(args.controller)
         finally:
             probe.node.destroy_node()
             rclpy.try_shutdown()

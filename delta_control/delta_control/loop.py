@@ -17,6 +17,7 @@ ROS-free: set-points come in as arrays (the node converts the message).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -131,9 +132,9 @@ class ControlLoop:
         self.buffer.add_samples(samples)
         self.last_setpoint_wall_s = wall_s
 
-    def step(self, t_ns: int, sample: Any, wall_s: float) -> tuple[np.ndarray, str] | None:
+    def step(self, t_ns: int, sample: Any, wall_s: float, lookahead_s: float = 0.0) -> tuple[np.ndarray, str] | None:
         """:meth:`command` as arrays: ``(command (3,), hold reason or "")``, ``None`` if no period ended."""
-        out = self.command(t_ns, sample, wall_s)
+        out = self.command(t_ns, sample, wall_s, lookahead_s)
         if out is None:
             return None
         return np.asarray(out.command.value, dtype=np.float64), out.reason
@@ -165,7 +166,7 @@ class ControlLoop:
         self.buffer.prune_before(t_ns)
         return ref, ""
 
-    def command(self, t_ns: int, sample: Any, wall_s: float) -> LoopStatus | None:
+    def command(self, t_ns: int, sample: Any, wall_s: float, lookahead_s: float = 0.0) -> LoopStatus | None:
         """Step the controller for a joint sample; ``None`` if the sample came too early for a step.
 
         ``sample`` is a ``delta_sim.JointSample`` whose ``time_s`` is the time the reading was
@@ -180,7 +181,12 @@ class ControlLoop:
           removes); earlier readings (a stream faster than the control rate) are not stepped;
         * periods whose reading was lost are stepped first, with angles interpolated between the
           two readings around them, so the controller's filters see the time that passed;
-        * a gap longer than ``gap_reset_s`` resets the controller (its state is stale).
+        * a gap longer than ``gap_reset_s`` resets the controller (its state is stale);
+        * ``lookahead_s`` (s, >= 0): the command will take effect that long after the reading was
+          taken (a real-time loop's delay). A controller that predicts
+          (:attr:`~delta_control.controllers.base.Controller.predicts`) acts on its estimate
+          carried forward by that much, with the reference for that instant (stamp + look-ahead);
+          for the others it is ignored (reference at the stamp).
 
         Raises:
             DeltaError: the controller refused the step (e.g. a NaN measurement); the caller holds.
@@ -205,9 +211,13 @@ class ControlLoop:
         steps.append((t_dev, q, t_ns))
         # the next period is due one period after this one (within half a period of the grid)
         self._next = self._next + dt if abs(self._next - t_dev) <= 0.5 * dt else t_dev + dt
+        ahead_ns = 0
+        if self.controller.predicts:
+            self.controller.lookahead_s = max(0.0, float(lookahead_s)) if math.isfinite(lookahead_s) else 0.0
+            ahead_ns = round(self.controller.lookahead_s * 1e9)
         out: LoopStatus | None = None
         for tk, qk, stamp in steps:
-            ref, reason = self.reference(stamp, wall_s)
+            ref, reason = self.reference(stamp + ahead_ns, wall_s)
             reading = sample if qk is q else replace(sample, time_s=tk, position_rad=qk)
             out = LoopStatus(self.controller.step(tk, reading, ref), reason)
             self.steps += 1

@@ -131,7 +131,9 @@ class JointBackend(ABC):
         """Release resources (serial port, threads); the simulator has none to release."""
 
 
-#: ``listener(sample, receive_time_s)``: called on the backend's I/O thread after each reading.
+#: ``listener(sample, taken_s)``: called on the backend's I/O thread after each reading; ``taken_s``
+#: is when the reading was taken, on the caller's monotonic clock (the backend's best estimate:
+#: the drivers' own timestamp mapped onto that clock, or the receive time).
 SampleListener = Callable[[JointSample, float], None]
 
 
@@ -154,8 +156,12 @@ class StreamingBackend(JointBackend):
 
     @abstractmethod
     def drain(self) -> list[tuple[float, JointSample]]:
-        """``(receive time, s on the caller's monotonic clock, sample)`` of every reading since
-        the last call, oldest first."""
+        """``(time the reading was taken, s on the caller's monotonic clock, sample)`` of every
+        reading since the last call, oldest first (see :data:`SampleListener`)."""
+
+    def downlink_s(self) -> float:
+        """How long a command takes from :meth:`send` to the joints, s (best estimate; 0 if unknown)."""
+        return 0.0
 
     @abstractmethod
     def set_listener(self, listener: SampleListener | None) -> None:

@@ -46,6 +46,28 @@ def test_observer_poles_and_velocity_from_quantized_positions() -> None:
     assert np.sqrt(np.mean((diff[500:] - v[501:]) ** 2)) > 3 * np.sqrt(np.mean(err**2))
 
 
+def test_observer_predicts_a_constant_acceleration_exactly() -> None:
+    """On q = q0 + v0 t + a t^2 / 2 (no measurement noise; ``a`` unknown to the observer, so it is
+    the disturbance d) the estimate converges (triple pole at exp(-200 dt), 1 s: e^-200) and the
+    prediction h ahead is the motion's own Taylor expansion: exact to rounding (1e-12 rad)."""
+    dt = 1e-3
+    obs = ExtendedStateObserver(dt, 200.0)
+    with pytest.raises(InputError, match="update\\(\\) first"):
+        obs.predict(0.001)
+    q0, v0, a = np.array([0.3, 0.5, 0.7]), np.array([0.2, -0.1, 0.0]), np.array([1.5, -0.5, 2.0])
+    for k in range(1001):
+        t = k * dt
+        theta, _, _ = obs.update(q0 + v0 * t + 0.5 * a * t * t)
+    t, h = 1.0, 0.0016
+    q, w = obs.predict(h)
+    np.testing.assert_allclose(q, q0 + v0 * (t + h) + 0.5 * a * (t + h) ** 2, atol=1e-12)
+    np.testing.assert_allclose(w, v0 + a * (t + h), atol=1e-9)
+    np.testing.assert_array_equal(obs.predict(0.0)[0], theta)  # the estimate itself, unchanged
+    for bad in (-1e-3, math.nan, math.inf):
+        with pytest.raises(InputError, match="prediction horizon"):
+            obs.predict(bad)
+
+
 def test_ctc_torque_is_model_inverse_and_saturates(thesis_robot: Robot) -> None:
     model = ControllerModel(thesis_robot)
     ctc = ComputedTorqueController(model, 1e-3)

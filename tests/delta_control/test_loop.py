@@ -137,6 +137,34 @@ def test_missed_readings_are_stepped_with_interpolated_angles_and_early_ones_ski
     assert np.all(np.diff(step_times) >= 0.5 * DT - 1e-12)
 
 
+def test_lookahead_steps_a_predicting_controller_for_the_later_instant() -> None:
+    """``lookahead_s``: ctc (it predicts) gets the reference for stamp + look-ahead and the
+    look-ahead itself; pdg (it does not) gets the reference at the stamp, and its look-ahead stays 0.
+    The set-point stream is quadratic, so the reference at any instant is exact (1e-12 rad)."""
+    for name, predicts in (("ctc", True), ("pdg", False)):
+        loop = make_control_loop(_params(name))
+        _stream(loop, 2.0)
+        refs: list[tuple[float, float, np.ndarray]] = []
+        real_step = loop.controller.step
+
+        def recording_step(t: float, measurement: JointSample, reference: ReferenceSample,
+                           real_step: object = real_step, loop: ControlLoop = loop,
+                           refs: list[tuple[float, float, np.ndarray]] = refs) -> object:
+            refs.append((t, loop.controller.lookahead_s, np.array(reference.position)))
+            return real_step(t, measurement, reference)  # type: ignore[operator]
+
+        loop.controller.step = recording_step  # type: ignore[method-assign,assignment]
+        ahead = 0.0013
+        times = np.arange(50) * DT + 0.1
+        for t in times:
+            loop.command(round(float(t) * 1e9), JointSample(float(t), _linear(float(t)), np.zeros(3), np.zeros(3)),
+                         0.0, lookahead_s=ahead)
+        assert loop.controller.predicts is predicts and len(refs) == 50
+        want_t = times + (ahead if predicts else 0.0)
+        np.testing.assert_allclose(np.array([r for _, _, r in refs]), _quadratic(want_t)[0], atol=1e-12)
+        assert all(la == (ahead if predicts else 0.0) for _, la, _ in refs)
+
+
 def test_gap_resets_the_controller_and_silence_holds() -> None:
     loop = make_control_loop(_params("ctc"))
     out = loop.command(0, JointSample(0.0, Q0, np.zeros(3), np.zeros(3)), 0.0)

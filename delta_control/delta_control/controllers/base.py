@@ -79,12 +79,20 @@ class Controller(ABC):
     Attributes:
         dt: control period, s.
         kind: what :meth:`step` outputs (``"torque"`` or ``"voltage"``).
+        predicts, lookahead_s: see the attributes.
         output_limit: (3,) symmetric saturation of the output (N m or V).
     """
 
     dt: float
     kind: CommandKind
     output_limit: FloatArray
+    #: the controller can act for a later instant than its measurement (:attr:`lookahead_s`)
+    predicts: bool = False
+    #: how long after the measurement the command takes effect, s (a real-time loop's
+    #: measurement-to-actuation delay; 0 in simulation). A controller that :attr:`predicts` steps
+    #: its law on its state estimate carried forward by this much; the caller then gives it the
+    #: reference for that instant. Others ignore it.
+    lookahead_s: float = 0.0
 
     @abstractmethod
     def reset(self) -> None:

@@ -15,6 +15,12 @@ is the integral action against model error. The torque is saturated at the limit
 observer is told the acceleration the model expects from the *saturated* torque, so the
 disturbance estimate does not wind up while saturated.
 
+With :attr:`~delta_control.controllers.base.Controller.lookahead_s` > 0 (a real-time loop whose
+command takes effect that long after the measurement) the law runs on the observer's estimate
+carried forward by the look-ahead with the acceleration still applied
+(:meth:`~delta_control.controllers.observer.ExtendedStateObserver.predict`), against the
+reference for that instant, which the caller looks up.
+
 Default gains: critically damped outer loop at 40 rad/s (``Kp = 1600 1/s^2``,
 ``Kd = 80 1/s``) and an observer at 200 rad/s.
 """
@@ -82,8 +88,13 @@ class ComputedTorqueController(Controller):
         self.observer.set_applied_acceleration(a_model)
         return Command(tau, "torque", sat)
 
+    predicts = True
+
     def step(self, t: float, measurement: JointMeasurement, reference: ReferenceSample) -> Command:
         theta, omega, d_hat = self.estimate(measurement)
+        if self.lookahead_s > 0.0:  # act for the instant the command takes effect (the reference is for it)
+            theta, omega = self.observer.predict(self.lookahead_s)
+            self.last_state = (theta, omega, d_hat)
         e = reference.position - theta
         e_dot = reference.velocity - omega
         v = reference.acceleration + self.kd * e_dot + self.kp * e + self.ki * self._integral - d_hat

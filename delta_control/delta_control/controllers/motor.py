@@ -53,6 +53,7 @@ class TorqueToVoltage(Controller):
 
         self.inner = inner
         self.dt = inner.dt
+        self.predicts = inner.predicts
         self.motor = DCMotor.from_actuator(robot.actuator)
         m = self.motor
         self.output_limit = np.full(3, m.supply_voltage_v)
@@ -64,6 +65,14 @@ class TorqueToVoltage(Controller):
         self.use_current_feedback = use_current_feedback
         self._observer = ExtendedStateObserver(self.dt, 150.0)
         self.reset()
+
+    @property
+    def lookahead_s(self) -> float:  # the inner controller predicts (or not)
+        return self.inner.lookahead_s
+
+    @lookahead_s.setter
+    def lookahead_s(self, seconds: float) -> None:
+        self.inner.lookahead_s = seconds
 
     def reset(self) -> None:
         self.inner.reset()

@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from delta_description.errors import InputError
 from delta_description.validation import FloatArray, positive
 
 
@@ -100,6 +101,23 @@ class ExtendedStateObserver:
             innov = y - pred[0]
             self._x = pred + np.outer(self.gain, innov)
         return self._x[0].copy(), self._x[1].copy(), self._x[2].copy()
+
+    def predict(self, horizon_s: float) -> tuple[FloatArray, FloatArray]:
+        """(theta, omega) ``horizon_s`` after the last :meth:`update`, each (3,): the estimate carried
+        forward with the acceleration of the command still applied (the last
+        :meth:`set_applied_acceleration`) plus ``d_hat``. Does not change the estimate.
+
+        Raises:
+            InputError: no :meth:`update` yet, or ``horizon_s`` negative or not finite.
+        """
+        h = float(horizon_s)
+        if not (math.isfinite(h) and h >= 0.0):
+            raise InputError(f"prediction horizon must be finite and >= 0 s, got {horizon_s!r}")
+        if self._x is None:
+            raise InputError("the observer has no estimate to predict from: update() first")
+        x = self._x
+        acc = x[2] + self._pending
+        return x[0] + h * x[1] + 0.5 * h * h * acc, x[1] + h * acc
 
     def set_applied_acceleration(self, model_acceleration: FloatArray) -> None:
         """The acceleration (3,) rad/s^2 the controller's model expects from the command it is

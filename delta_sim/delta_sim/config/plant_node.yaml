@@ -49,5 +49,8 @@ plant_node:
       encoder_mismatch_rad_s: 0.02
       reconnect_period_s: 0.5
       command_max_age_s: 0.02
+      reading_stamp: taken
+      clock_sync_period_s: 0.05
+      delay_compensation: true
       expected_boot_id: 0
       deactivate_action: hold

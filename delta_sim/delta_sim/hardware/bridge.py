@@ -58,6 +58,7 @@ from delta_description.validation import joint_array, positive_time
 from delta_sim.backend import BackendHealth, BackendMode, JointSample, SampleListener, StreamingBackend
 from delta_sim.hardware import protocol as P
 from delta_sim.hardware.actuation import supply_voltage, torque_to_volts, volts_to_duty
+from delta_sim.hardware.clock import DriverClock
 from delta_sim.hardware.config import HOMING_MODES, WATCHDOG_ACTIONS, SerialConfig
 from delta_sim.hardware.estimator import Estimate, StatusEstimator
 from delta_sim.hardware.health import Counters, LinkErrorWindow, RateMeter, build_health
@@ -125,6 +126,11 @@ class SerialDriverBackend(StreamingBackend):
         self.parser = P.FrameParser(accept=frozenset({P.MsgType.STATUS, P.MsgType.CONFIG_ACK, P.MsgType.PONG}))
         self.seq_filter = P.SequenceFilter()
         self.estimator = StatusEstimator(config, self.motor)
+        #: the drivers' clock on ours: when each reading was taken (docs/serial_protocol.md)
+        self.driver_clock = DriverClock()
+        self._stamp_taken = config.reading_stamp == "taken"
+        self._next_ping_s = -math.inf
+        self._reading_age_s = 0.0  # running mean of (arrival - taken), s
         self.supervisor = SafetySupervisor(config.status_timeout_s, config.encoder_mismatch_rad_s,
                                            config.status_period_s)
         self.pi = PositionPI(self._kn, config.status_period_s)
@@ -221,16 +227,19 @@ class SerialDriverBackend(StreamingBackend):
         return self._sample
 
     def drain(self) -> list[tuple[float, JointSample]]:
-        """``(clock time at reception, sample)`` of every sample received since the last call,
-        oldest first (at most the last :data:`UNREAD_LENGTH`; none from the referencing)."""
+        """``(clock time the reading was taken, sample)`` of every sample received since the last
+        call, oldest first (at most the last :data:`UNREAD_LENGTH`; none from the referencing). The
+        time is when the boards sampled it (:meth:`taken_s`) with ``reading_stamp`` "taken", else
+        when it arrived."""
         with self._lock:
             out = list(self._unread)
             self._unread.clear()
         return out
 
     def set_listener(self, listener: SampleListener | None) -> None:
-        """Call ``listener(sample, receive_time_s)`` on the I/O thread after each new STATUS
-        (only new ones: a stale stream calls nothing; see :meth:`health`). No lock is held."""
+        """Call ``listener(sample, taken_s)`` on the I/O thread after each new STATUS (only new
+        ones: a stale stream calls nothing; see :meth:`health`); ``taken_s`` as in :meth:`drain`.
+        No lock is held."""
         self._listener = listener
 
     def send(self, command: ArrayLike) -> bool:
@@ -367,11 +376,24 @@ class SerialDriverBackend(StreamingBackend):
         """
         self.link.send(P.Ping(_host_us(self._clock())))
 
+    def taken_s(self, driver_time_s: float, received_s: float) -> float:
+        """Clock time (s) at which the boards took a reading stamped ``driver_time_s`` (unwrapped
+        driver time, s) that arrived at ``received_s``: :class:`~delta_sim.hardware.clock.DriverClock`
+        (never after the arrival; the arrival while nothing is known)."""
+        with self._lock:
+            return self.driver_clock.taken_s(driver_time_s, received_s)
+
+    def downlink_s(self) -> float:
+        """How long a COMMAND takes to reach the boards, s (half the best recent PING round trip)."""
+        with self._lock:
+            return self.driver_clock.downlink_s()
+
     def health(self) -> BackendHealth:
         now = self._clock()
         with self._lock:
             counters = Counters(self.commands_sent, self.commands_suppressed, self.reconnects,
-                                self._rate.rate(now), tuple(self.rtt_s))
+                                self._rate.rate(now), tuple(self.rtt_s), self._reading_age_s,
+                                self.driver_clock.round_trip_s)
             return build_health(now, self.config.port, self._ever_connected, self.supervisor, self.holding,
                                 self.offset_rad, self.parser, self.seq_filter, self._errors, counters)
 
@@ -561,6 +583,8 @@ class SerialDriverBackend(StreamingBackend):
         with self._lock:
             self.seq_filter.reset()
             self.estimator.restart()
+            self.driver_clock.reset()  # the boards may have restarted while the link was down
+            self._next_ping_s = now
             self.supervisor.link_up()
             self._ever_connected = True
             self._send_config()
@@ -576,6 +600,10 @@ class SerialDriverBackend(StreamingBackend):
             self._errors.update(now, self.parser.stats.dropped + self.seq_filter.out_of_order
                                 + self.seq_filter.duplicates)
             change = self.supervisor.poll(now)
+            if self._stamp_taken and now >= self._next_ping_s and self.link.connected:
+                self._next_ping_s = now + self.config.clock_sync_period_s
+                with contextlib.suppress(HardwareError):
+                    self.link.send(P.Ping(_host_us(now)))
         if change == "stale":
             self._log("error", f"no status from the drivers for {self.supervisor.status_age_s(now) * 1e3:.0f} ms: "
                                "stopped commanding (the drivers' watchdog takes over)")
@@ -593,7 +621,13 @@ class SerialDriverBackend(StreamingBackend):
             elif isinstance(msg, P.ConfigAck):
                 self._on_config_ack(msg)
             elif isinstance(msg, P.Pong):
-                self.ping_rtt_s.append(((_host_us(now) - msg.host_time_us) & 0xFFFFFFFF) * 1e-6)
+                self._on_pong(msg, now)
+
+    def _on_pong(self, pong: P.Pong, now: float) -> None:
+        rtt = ((_host_us(now) - pong.host_time_us) & 0xFFFFFFFF) * 1e-6
+        self.ping_rtt_s.append(rtt)
+        with self._lock:
+            self.driver_clock.on_pong(now - rtt, now, self.estimator.nearby_driver_time_s(pong.driver_time_us))
 
     def _on_config_ack(self, ack: P.ConfigAck) -> None:
         with self._lock:
@@ -613,6 +647,9 @@ class SerialDriverBackend(StreamingBackend):
                     with contextlib.suppress(HardwareError):
                         self.link.send(P.Enable(0))
             sample = est.sample
+            self.driver_clock.on_status(now, sample.time_s)
+            taken = self.driver_clock.taken_s(sample.time_s, now) if self._stamp_taken else now
+            self._reading_age_s += 0.02 * ((now - taken) - self._reading_age_s)
             self.status_count += 1
             count = self.status_count
             self.last_status_time_s = now
@@ -629,11 +666,11 @@ class SerialDriverBackend(StreamingBackend):
             elif self._hold is not None:
                 self._step_hold(self._hold, est, now)
             self._sample = sample
-            self._unread.append((now, sample))
+            self._unread.append((taken, sample))
             listener = self._listener
             self._cond.notify_all()
         if listener is not None:
-            listener(sample, now)  # no lock held: it may send(), hold(), release()
+            listener(sample, taken)  # no lock held: it may send(), hold(), release()
         if self._mode != "torque":
             return
         with self._lock:

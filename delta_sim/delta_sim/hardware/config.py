@@ -29,6 +29,8 @@ WATCHDOG_ACTIONS: dict[str, P.WatchdogAction] = {
 HOMING_MODES: tuple[str, ...] = ("switch", "none")
 #: ``deactivate_action``: what the plant node's lifecycle *deactivate* does.
 DEACTIVATE_ACTIONS: tuple[str, ...] = ("hold", "brake")
+#: ``reading_stamp``: a joint state's stamp is when the boards took it, or when it arrived.
+READING_STAMPS: tuple[str, ...] = ("taken", "arrival")
 
 
 
@@ -85,6 +87,17 @@ class SerialConfig:
     command_max_age_s: float = setting(0.02, "a command answering a joint state older than this is dropped "
                                        "(counted as stale; the plant node checks it), s", unit="s", min=0.001,
                                        max=10.0, flag="--command-max-age")
+    reading_stamp: str = setting("taken", "when a joint state is stamped: 'taken' (when the boards sampled it: "
+                                 "their driver_time_us on the host's clock, from PING/PONG and the STATUS arrivals) "
+                                 "or 'arrival' (when the bridge received it)", choices=READING_STAMPS,
+                                 flag="--reading-stamp")
+    clock_sync_period_s: float = setting(0.05, "how often the bridge PINGs the drivers to map their clock onto the "
+                                         "host's (reading_stamp 'taken'), s", unit="s", min=0.005, max=10.0,
+                                         flag="--clock-sync-period")
+    delay_compensation: bool = setting(True, "the in-loop controller acts on the state predicted, and the set-point "
+                                       "looked up, for the instant its command reaches the drivers (reading age + "
+                                       "compute time + half the best PING round trip; needs reading_stamp 'taken' "
+                                       "and a controller that predicts: ctc)", flag="--delay-compensation")
     expected_boot_id: int = setting(0, "boot id the drivers must report at connect (CONFIG_ACK), to be sure "
                                     "they did not restart since they were homed; 0 = accept any", min=0,
                                     max=0xFFFFFFFF, flag="--boot-id")
@@ -112,4 +125,4 @@ class SerialConfig:
                         current_limit_ma=round(self.current_limit_a * 1e3), max_duty=P.DUTY_SCALE)
 
 
-__all__ = ["DEACTIVATE_ACTIONS", "HOMING_MODES", "WATCHDOG_ACTIONS", "SerialConfig"]
+__all__ = ["DEACTIVATE_ACTIONS", "HOMING_MODES", "READING_STAMPS", "WATCHDOG_ACTIONS", "SerialConfig"]

@@ -90,6 +90,14 @@ class StatusEstimator:
         self._last_us = driver_time_us
         return ((self._wraps << 32) + driver_time_us) * 1e-6
 
+    def nearby_driver_time_s(self, driver_time_us: int) -> float:
+        """Unwrap a timestamp of another frame (a PONG's) taken close to the newest STATUS's, s,
+        without changing the STATUS unwrapping (within half a wrap, 35 min, either way)."""
+        if self._last_us is None:
+            return driver_time_us * 1e-6
+        delta = ((driver_time_us - self._last_us + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
+        return ((self._wraps << 32) + self._last_us + delta) * 1e-6
+
     def update(self, st: P.Status, saturated: bool = False) -> Estimate:
         """The reading of ``st``; ``saturated`` = the last command was clipped (goes into the sample)."""
         t = self.driver_time_s(st.driver_time_us)

@@ -75,6 +75,10 @@ class Counters:
     reconnects: int
     status_rate_hz: float
     rtt_s: Sequence[float]
+    #: running mean of (arrival - taken) of the readings, s
+    reading_age_s: float = 0.0
+    #: the best recent PING round trip, s (``None`` before the first PONG)
+    ping_rtt_best_s: float | None = None
 
 
 def _state_name(st: P.Status | None) -> str:
@@ -123,6 +127,8 @@ def build_health(now: float, port: str, ever_connected: bool, supervisor: Safety
         ("status_rate_hz", f"{counters.status_rate_hz:.0f}"),
         ("status_age_ms", f"{age * 1e3:.1f}" if math.isfinite(age) else "inf"),
         ("rtt_p50_ms", f"{rtt[len(rtt) // 2] * 1e3:.2f}" if rtt else "nan"),
+        ("reading_age_ms", f"{counters.reading_age_s * 1e3:.3f}"),
+        ("ping_rtt_best_ms", "nan" if counters.ping_rtt_best_s is None else f"{counters.ping_rtt_best_s * 1e3:.3f}"),
         ("frames_ok", str(ps.frames)), ("frames_dropped", str(ps.dropped)), ("crc_errors", str(ps.crc_errors)),
         ("cobs_errors", str(ps.cobs_errors)), ("short_frames", str(ps.short)), ("oversized", str(ps.oversized)),
         ("out_of_order", str(seq_filter.out_of_order)), ("duplicates", str(seq_filter.duplicates)),

@@ -239,7 +239,7 @@ class PlantNode(LifecycleNode):
         sc = self.serial_cfg
         if isinstance(backend, StreamingBackend) and sc is not None:
             stepper: Stepper = SerialEventStepper(backend, cfg.command_timeout_s, sc.command_max_age_s, self.loop,
-                                                  self.loop_lock)
+                                                  self.loop_lock, sc.delay_compensation and sc.reading_stamp == "taken")
             if self._wake is None:
                 self._wake = self.create_guard_condition(self._on_wake)
             backend.release()
@@ -426,12 +426,12 @@ class PlantNode(LifecycleNode):
         if isinstance(self.stepper, RealtimeStepper):
             self._apply(self.stepper.tick(time.monotonic(), self.get_clock().now().nanoseconds))
 
-    def _on_link_sample(self, sample: JointSample, recv_s: float) -> None:
+    def _on_link_sample(self, sample: JointSample, taken_s: float) -> None:
         """The bridge's I/O thread, after each reading: the in-loop controller answers it at once;
         the executor is woken to publish."""
         stepper = self.stepper
         if isinstance(stepper, SerialEventStepper):
-            stepper.on_sample(sample, recv_s, self.get_clock().now().nanoseconds)
+            stepper.on_sample(sample, taken_s, time.monotonic(), self.get_clock().now().nanoseconds)
         self._wake.trigger()
 
     def _on_wake(self) -> None:

@@ -96,9 +96,12 @@ class InLoopController(Protocol):
 
     resets: int
 
-    def step(self, t_ns: int, sample: JointSample, wall_s: float) -> tuple[FloatArray, str] | None:
+    def step(self, t_ns: int, sample: JointSample, wall_s: float,
+             lookahead_s: float = 0.0) -> tuple[FloatArray, str] | None:
         """Command for the reading stamped ``t_ns`` and the hold reason ("" if none); ``None`` if
-        no control period ended with it. Raises DeltaError if it refuses the reading."""
+        no control period ended with it; ``lookahead_s``: the command takes effect that long after
+        the reading was taken (the loop acts for that instant where its controller can predict).
+        Raises DeltaError if it refuses the reading."""
 
     def prepare_setpoint(self, t_ns: int, offsets_ns: NDArray[np.int64], q: FloatArray, qd: FloatArray,
                          qdd: FloatArray) -> list[tuple[int, object]]:

@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import re
 import threading
+import time
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -41,6 +43,8 @@ from delta_sim.stepping.base import (
 
 #: Readings queued between the I/O thread and the executor (a stalled executor loses the oldest).
 QUEUE_LENGTH = 1000
+#: Weight of each new compute time in the running mean the look-ahead uses.
+COMPUTE_SMOOTHING = 0.05
 
 
 class SerialEventStepper:
@@ -52,12 +56,22 @@ class SerialEventStepper:
         command_max_age_s: an external command answering a reading older than this is dropped, s.
         loop: the in-loop controller, or ``None``.
         lock: guards the loop (the node inserts set-points under it); default: a new one.
+        delay_compensation: the loop acts for the instant its command reaches the drivers
+            (:meth:`on_sample`).
+        clock: the monotonic clock the loop's compute time is measured with, s.
     """
 
     def __init__(self, bridge: StreamingBackend, command_timeout_s: float, command_max_age_s: float,
-                 loop: InLoopController | None = None, lock: threading.Lock | None = None) -> None:
+                 loop: InLoopController | None = None, lock: threading.Lock | None = None,
+                 delay_compensation: bool = False, clock: Callable[[], float] = time.monotonic) -> None:
         self.bridge = bridge
+        self._clock = clock
         self.loop = loop
+        self.delay_compensation = bool(delay_compensation)
+        #: running mean of the loop's compute time per reading, s
+        self.compute_s = 0.0
+        #: the newest look-ahead the loop was stepped with, s
+        self.lookahead_s = 0.0
         self.command_max_age_s = float(command_max_age_s)
         self.watch_commands = CommandWatch(command_timeout_s)
         self.report = LoopReport()
@@ -73,8 +87,14 @@ class SerialEventStepper:
         self._health_key: tuple[int, str] = (0, "running")
 
     # ----- I/O thread (in-loop controller) ----------------------------------------------------------
-    def on_sample(self, sample: JointSample, recv_s: float, stamp_ns: int) -> None:
-        """A new reading, on the bridge's I/O thread: answer it at once (in-loop controller).
+    def on_sample(self, sample: JointSample, taken_s: float, now_s: float, stamp_now_ns: int) -> None:
+        """A new reading, taken at ``taken_s`` (monotonic clock, s; ``now_s`` is now on it,
+        ``stamp_now_ns`` now on the ROS clock), on the bridge's I/O thread: answer it at once
+        (in-loop controller). The reading is stamped when it was taken.
+
+        With ``delay_compensation`` the loop acts for the instant its command will reach the
+        drivers: the reading's age now, plus the loop's compute time (a running mean), plus the
+        bridge's :meth:`~delta_sim.StreamingBackend.downlink_s`.
 
         Hold and release are decided here too (never on the executor while a loop runs), so the
         two threads never race over the bridge's hold. The bridge calls this without holding any
@@ -83,12 +103,18 @@ class SerialEventStepper:
         if self.loop is None:
             return
         error = ""
+        stamp_ns = stamp_now_ns - round((now_s - taken_s) * 1e9)
         with self.lock:
+            start = self._clock()
+            ahead = (start - taken_s) + self.compute_s + self.bridge.downlink_s() if self.delay_compensation else 0.0
             try:
-                res = self.loop.step(stamp_ns, sample, recv_s)
+                res = self.loop.step(stamp_ns, sample, now_s, ahead)
             except DeltaError as exc:
                 res, error = None, str(exc)
                 self._loop_command = None
+            took = self._clock() - start
+            self.compute_s += COMPUTE_SMOOTHING * (took - self.compute_s)
+            self.lookahead_s = ahead
             reason: str | None = None
             if res is not None:
                 self._loop_command, reason = res
@@ -120,10 +146,10 @@ class SerialEventStepper:
                 out.publications.append(Publication(stamp, s, cmd if reason is not None else None))
                 self.report.update(out, stamp, reason, error, self.loop)
             return out
-        for recv_s, s in self.bridge.drain():  # every reading: a fixed-rate controller sees them evenly spaced
+        for taken_s, s in self.bridge.drain():  # every reading: a fixed-rate controller sees them evenly spaced
             self.sample = s
             self.k += 1
-            self.stamp_ns = stamp_now_ns - round((now_s - recv_s) * 1e9)  # stamped when it arrived
+            self.stamp_ns = stamp_now_ns - round((now_s - taken_s) * 1e9)  # stamped when it was taken
             out.publications.append(Publication(self.stamp_ns, s))
         if out.publications and not self.watch_commands.fresh(now_s):
             self._hold_silent(now_s, out)
@@ -171,6 +197,7 @@ class SerialEventStepper:
         values: tuple[tuple[str, object], ...] = (
             ("step", self.k), ("time_s", f"{self.stamp_ns * 1e-9:.6f}"), ("holding", self.holding),
             ("saturated", self.sample.saturated), ("stale_commands", self.stale_commands),
+            ("lookahead_ms", f"{self.lookahead_s * 1e3:.3f}"), ("loop_compute_ms", f"{self.compute_s * 1e3:.3f}"),
             *loop_values(self.loop, self.report, self.stamp_ns))
         if self.watch_commands.silent:
             return Condition(1, "controller silent: the drivers hold", values)
@@ -181,4 +208,4 @@ class SerialEventStepper:
         return Condition(0, "running", values)
 
 
-__all__ = ["QUEUE_LENGTH", "SerialEventStepper"]
+__all__ = ["COMPUTE_SMOOTHING", "QUEUE_LENGTH", "SerialEventStepper"]

@@ -320,3 +320,30 @@ def test_frozen_encoder_while_moving_is_detected_and_the_drivers_disabled(rig: t
     time.sleep(0.3)
     assert b.commands_sent == sent and emu.stats.commands_applied == applied and loop.nonfinite == 0
     assert np.isfinite(emu.true_theta()).all()
+
+
+def test_readings_are_stamped_when_the_boards_took_them(rig: tuple) -> None:
+    """The emulator runs in this process on the same monotonic clock, so the instant the boards
+    sampled each STATUS is known exactly: its driver time plus the firmware's clock origin (found to 1 us). The
+    bridge's stamp (``taken_s``, from PING/PONG and the arrivals) is within half its best PING round
+    trip of it (+ 2 us: the origin and driver_time_us are whole microseconds) and never after the arrival; the
+    arrival itself is later by the transport (measured 0.1-1 ms here)."""
+    emu, b, loop = rig
+    got: list[tuple[float, float, float, float]] = []  # (true taken, stamp, arrival, best round trip then)
+    now = time.monotonic()
+    origin = now - emu.firmware.driver_time_us(now) * 1e-6  # driver time 0 on our clock, within 1 us
+    real = loop.on_sample
+
+    def listener(s: JointSample, taken_s: float) -> None:
+        got.append((origin + s.time_s, taken_s, b.last_status_time_s, b.driver_clock.round_trip_s or math.inf))
+        real(s, taken_s)
+
+    assert wait_until(lambda: b.driver_clock.synchronized, 2.0)  # a PING every clock_sync_period_s
+    b.set_listener(listener)
+    time.sleep(1.0)
+    b.set_listener(real)
+    assert len(got) > 200
+    true_s, stamp, arrival, rtt = (np.array(x) for x in zip(*got[50:], strict=True))
+    assert np.all(stamp <= arrival) and np.all(rtt < 0.05)
+    assert np.all(np.abs(stamp - true_s) <= 0.5 * rtt + 2e-6), (np.abs(stamp - true_s).max(), rtt)
+    assert np.median(arrival - true_s) > np.median(np.abs(stamp - true_s))

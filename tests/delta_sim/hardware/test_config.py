@@ -14,7 +14,8 @@ from delta_sim.hardware.config import SerialConfig
 FIELDS = ("port", "baud", "rate_hz", "counts_per_rev", "gear_ratio", "direction", "offset_rad", "homing",
           "home_switch_rad", "homing_speed_rad_s", "homing_timeout_s", "status_timeout_s", "driver_watchdog_s",
           "watchdog_action", "velocity_filter_s", "current_limit_a", "encoder_mismatch_rad_s", "reconnect_period_s",
-          "command_max_age_s", "expected_boot_id", "deactivate_action")
+          "command_max_age_s", "reading_stamp", "clock_sync_period_s", "delay_compensation", "expected_boot_id",
+          "deactivate_action")
 
 
 def test_every_field_is_a_declared_setting_and_a_serial_parameter_except_rate() -> None:
