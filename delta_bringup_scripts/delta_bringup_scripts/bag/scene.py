@@ -139,29 +139,40 @@ def _next(due: int, now: int, period: int) -> int:
     return nxt if nxt > now else now + period
 
 
-def _desired(m: Any) -> tuple[list[int], list[tuple[float, float, float]]]:
-    """Times (stamp + time from start, ns) and tool positions (m) of a Cartesian set-point message's
-    samples (the first transform of each point; a point without one is skipped)."""
+def _desired(bag: Bag, msg: BagMessage) -> tuple[list[int], Any]:
+    """Times (stamp + time from start, ns) and tool positions (m, ``(N, 3)``) of a Cartesian set-point
+    message's samples: from its CDR bytes (:func:`~delta_description.ros.cdr.decode_cartesian_setpoint`)
+    when it is a full set-point as the trajectory node sends, else decoded, the first transform of each
+    point (a point without one is skipped: a bag may hold positions only)."""
+    import numpy as np
+
+    from delta_description.ros.cdr import decode_cartesian_setpoint
+
+    try:
+        t0, offsets, where, _, _ = decode_cartesian_setpoint(msg.data)
+        return [int(t0 + o) for o in offsets], where
+    except DeltaError:
+        pass
+    m = bag.decode(msg)
     t0 = _stamp(m.header)
-    times, where = [], []
+    times, points = [], []
     for p in m.points:
         if p.transforms:
             tr = p.transforms[0].translation
             times.append(t0 + int(p.time_from_start.sec) * NS + int(p.time_from_start.nanosec))
-            where.append((float(tr.x), float(tr.y), float(tr.z)))
-    return times, where
+            points.append((float(tr.x), float(tr.y), float(tr.z)))
+    return times, np.array(points).reshape(-1, 3)
 
 
 def scene_topics(bag: Bag, robot: Any, settings: SceneSettings = SceneSettings()) -> tuple[list[ExtraTopic], int]:
     """The scene topics for ``bag`` (read with at least the input topics) and how many joint states
     they were drawn from."""
-    import numpy as np
     from rclpy.serialization import serialize_message
 
-    from delta_bringup_scripts.bag.analyze import _js_value
     from delta_bringup_scripts.view.figure import robot_figure
     from delta_bringup_scripts.view.markers import robot_markers
     from delta_bringup_scripts.view.state import ViewState, thin
+    from delta_description.ros.cdr import decode_joint_state
 
     state = ViewState(robot, settings.trail_s)
     frame_ns, trail_ns = round(NS / settings.rate_hz), round(NS / settings.trail_rate_hz)
@@ -179,17 +190,14 @@ def scene_topics(bag: Bag, robot: Any, settings: SceneSettings = SceneSettings()
             if t < next_frame:  # only the joint states drawn are decoded
                 continue
         try:
-            m = bag.decode(msg)
             if msg.topic == CARTESIAN_SETPOINT:
-                times, where = _desired(m)
-                if times:
-                    state.desired(times, np.array(where))
+                state.desired(*_desired(bag, msg))
                 continue
             if msg.topic == MOTION_STATUS:
-                state.status(str(m.data))
+                state.status(str(bag.decode(msg).data))
                 continue
-            stamp = _stamp(m.header)
-            state.measured(_js_value(m)[0], stamp)
+            stamp, theta, _, _ = decode_joint_state(msg.data, need="p")  # from the CDR bytes (or rclpy's)
+            state.measured(theta, stamp)
             if state.theta is None:
                 continue
             fig = robot_figure(robot, state.theta)

@@ -16,7 +16,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from delta_bringup_scripts.view import scene as sc
-from delta_bringup_scripts.view.figure import FloatArray, RobotFigure, quat_z_to
+from delta_bringup_scripts.view.figure import FloatArray, RobotFigure
 from delta_description import Robot
 
 NAMESPACE = "delta"
@@ -46,18 +46,20 @@ def robot_markers(robot: Robot, fig: RobotFigure, stamp_ns: int, goal: FloatArra
                           action=Marker.ADD, pose=pose, scale=Vector3(x=scale[0], y=scale[1], z=scale[2]),
                           color=_rgba(rgba), frame_locked=False))
 
-    def rod(a: FloatArray, b: FloatArray, d: float, rgba: tuple[float, float, float, float]) -> None:
-        v = b - a
-        add(Marker.CYLINDER, _pose(0.5 * (a + b), quat_z_to(v)), (d, d, float(np.linalg.norm(v))), rgba)
+    def rod(row: FloatArray, d: float, rgba: tuple[float, float, float, float]) -> None:
+        add(Marker.CYLINDER, _pose(row[0:3], row[3:7]), (d, d, float(row[7])), rgba)
 
     g = robot.geometry
     add(Marker.CYLINDER, _pose(np.zeros(3)), (2.3 * g.base_radius, 2.3 * g.base_radius, 0.01), sc.BASE_RGBA)
+    r = fig.rods  # per arm: the upper arm, then rod a, rod b, the bars at the elbow and at the platform
+    starts = np.stack((fig.shoulders, r[:, 0, 0], r[:, 1, 0], r[:, 0, 0], r[:, 0, 1]), axis=1).reshape(-1, 3)
+    ends = np.stack((fig.elbows, r[:, 0, 1], r[:, 1, 1], r[:, 1, 0], r[:, 1, 1]), axis=1).reshape(-1, 3)
+    rows = sc.rods(starts, ends).reshape(3, 5, 8)  # centre, orientation, length: all 15 at once
     for i in range(3):
-        rod(fig.shoulders[i], fig.elbows[i], sc.UPPER_ARM_DIAMETER, sc.ARM_RGBA)
+        rod(rows[i, 0], sc.UPPER_ARM_DIAMETER, sc.ARM_RGBA)
         add(Marker.SPHERE, _pose(fig.elbows[i]), (sc.JOINT_BALL,) * 3, sc.JOINT_RGBA)
-        r = fig.rods[i]
-        for a, b in ((r[0, 0], r[0, 1]), (r[1, 0], r[1, 1]), (r[0, 0], r[1, 0]), (r[0, 1], r[1, 1])):
-            rod(a, b, sc.ROD_DIAMETER, sc.ROD_RGBA)
+        for j in range(1, 5):
+            rod(rows[i, j], sc.ROD_DIAMETER, sc.ROD_RGBA)
     e = 2.4 * max(g.platform_radius, 0.01)
     add(Marker.CYLINDER, _pose(fig.platform), (e, e, 0.008), sc.PLATFORM_RGBA)
     add(Marker.SPHERE, _pose(fig.tool), (sc.TOOL_BALL,) * 3, sc.TOOL_RGBA)
