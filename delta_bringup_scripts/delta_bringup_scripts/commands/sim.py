@@ -12,10 +12,13 @@ from delta_bringup_scripts.commands._common import add_robot_argument
 if TYPE_CHECKING:
     from delta_bringup_scripts.bringup import SuiteConfig
 
-#: Default control rates. Simulated time runs at any rate; a wall-clock loop of four rclpy
-#: processes reached ~225 Hz of a 1 kHz target on this project's 2-core machines.
+#: Default control rates. Simulated time runs at any rate; the realtime plant loop (the controller
+#: in it, under SCHED_FIFO) holds ~980-1000 Hz of 1 kHz on this project's 2-core machines with the
+#: recorder running (docs/benchmarks.md, "realtime 1 kHz").
 LOCKSTEP_RATE_HZ = 1000.0
-REALTIME_RATE_HZ = 200.0
+REALTIME_RATE_HZ = 1000.0
+#: ``delta sim --mode realtime``: SCHED_FIFO priority of the plant node's loop (as ``delta hw``'s)
+REALTIME_PRIORITY = 40
 
 HELP = "start the simulated robot: every node as its own process (Ctrl-C stops them all)"
 
@@ -52,10 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "realtime: the plant integrates against the wall clock")
     add_robot_argument(parser)
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
-                        help=f"control rate (default {LOCKSTEP_RATE_HZ:g} in lockstep, {REALTIME_RATE_HZ:g} in "
-                             "realtime: "
-                             "rclpy on a 2-core machine does not sustain a 1 kHz wall-clock loop, see "
-                             "docs/benchmarks.md)")
+                        help=f"control rate (default {LOCKSTEP_RATE_HZ:g} in lockstep and {REALTIME_RATE_HZ:g} in "
+                             "realtime, Hz)")
+    parser.add_argument("--realtime-priority", type=int, default=REALTIME_PRIORITY, metavar="N",
+                        help="realtime: run the plant node's loop (plant and in-loop controller) under SCHED_FIFO at "
+                             "N when the OS allows (root or CAP_SYS_NICE; as delta hw); 0 = normal scheduling (default "
+                             f"{REALTIME_PRIORITY}; lockstep: always normal scheduling)")
     parser.add_argument("--actuation", choices=("torque", "motor"), default=None,
                         help="plant input: joint torque (default) or motor volts")
     parser.add_argument("--gains", type=Path, default=None, metavar="FILE",
@@ -106,6 +111,10 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
     """The bringup configuration of the parsed ``delta sim`` arguments."""
     from delta_bringup_scripts.bringup import SuiteConfig
 
+    # realtime only: in lockstep the plant and the controller take every core they get, and under
+    # SCHED_FIFO they would starve everything else (the recorder, the clients). The set-point chain
+    # (trajectory and IK nodes) works lead_s = 0.2 s ahead: normal scheduling
+    priority = max(0, int(args.realtime_priority)) if args.mode == "realtime" else 0
     return SuiteConfig(controller=args.controller, time_mode=args.mode, robot=args.robot or "thesis_delta",
                        rate_hz=args.rate or (LOCKSTEP_RATE_HZ if args.mode == "lockstep" else REALTIME_RATE_HZ),
                        actuation=args.actuation, scenario=args.scenario,
@@ -114,7 +123,8 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
                        start_paused=args.record is not None,
                        controller_in_loop=args.mode == "realtime" and not args.controller_node and not args.scenario,
                        managed=not args.single_process,
-                       gains_file="" if args.gains is None else str(Path(args.gains).resolve()))
+                       gains_file="" if args.gains is None else str(Path(args.gains).resolve()),
+                       plant_extra=(("realtime_priority", priority),))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -28,16 +28,16 @@ NaN/inf, unreachable or infeasible one is rejected, logged and reported on ``/de
 the robot keeps holding or finishing what it does. Accepted motions are queued and run one after
 the other.
 
-Planning runs on a planning thread (at a lower CPU priority), so the node keeps streaming
-set-points while a motion is planned (the circle's check on the 1 kHz grid takes ~0.5 s, longer
-than the realtime lead; a ``fastest`` pick-and-place cycle about a second): requests are planned
-one at a time, each from where the motions before it end, and queued (or refused) in the order
-they came, from the tick after the last one sent when their plan is ready. A conveyor pick meets a
-moving item, so it is planned for a start tick a margin after its planning will be done (twice
-the recent planning time), and planned again later if that tick has passed. A ``stop`` or a
-preempting goal acts at once (from the set-point's state at the next tick; jerk-limited online
-planning takes milliseconds) and drops the requests still waiting for their plan (refused, with
-why).
+Planning runs on a planning thread (normal scheduling, also when the node runs under SCHED_FIFO),
+so the node keeps streaming set-points while a motion is planned (the circle's check on the 1 kHz
+grid takes ~0.5 s, longer than the realtime lead; a ``fastest`` pick-and-place cycle about a
+second): requests are planned one at a time, each from where the motions before it end, and
+queued (or refused) in the order they came, from the tick after the last one sent when their plan
+is ready. A conveyor pick meets a moving item, so it is planned for a start tick a margin after
+its planning will be done (1.5 times the recent planning time), and planned again later if that
+tick has passed. A ``stop`` or a preempting goal acts at once (from the set-point's state at the
+next tick; jerk-limited online planning takes milliseconds) and drops the requests still waiting
+for their plan (refused, with why).
 
 Motions are refused while the control loop does not run (:class:`delta_control.loop_monitor.LoopMonitor`:
 lockstep: ``/clock`` has not advanced for a second; realtime: the plant node's ``/diagnostics``
@@ -67,7 +67,6 @@ from __future__ import annotations
 
 import math
 import os
-import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -109,10 +108,6 @@ PICK_PLAN_MARGIN = 1.5
 PICK_PLAN_GUESS_S = 0.2
 #: plans of one pick at most (then it is refused with the start it missed)
 PICK_PLAN_ATTEMPTS = 3
-#: realtime: the planning thread runs this much nicer than the node's streaming (the plant's wall-clock
-#: loop goes first on 2 cores; in lockstep the suite takes every core it gets, and a nicer planner
-#: would only start motions later)
-PLANNING_NICE = 5
 _PI = math.pi
 
 #: plans a request: ``prepare(start, start_k)`` from where the queued motions end, for tick start_k
@@ -128,6 +123,7 @@ class _Request:
     pick: bool = False
     attempts: int = 0
     started_k: int = 0
+    started_s: float = 0.0
     future: Future[PlannedMotion] | None = None
 
 
@@ -137,13 +133,16 @@ def _seq(seq: MotionSequencer | None) -> MotionSequencer:
     return seq
 
 
-def _lower_priority() -> None:
-    """The planning thread's initializer: nice it by PLANNING_NICE (Linux: per thread; allowed to anyone)."""
+def _normal_scheduling() -> None:
+    """The planning thread's initializer: normal scheduling, not the SCHED_FIFO the node's thread
+    may run under (``realtime_priority``): a second of planning under it would hold off every
+    normal process, the recorder and the clients among them."""
     try:
-        tid = threading.get_native_id()
-        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + PLANNING_NICE)
-    except (AttributeError, OSError):  # not Linux, or refused: plan at the node's priority
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux, or refused: plan as the node's thread does
         pass
+
 
 PARAMS = [
     ParamSpec("robot", str, "robot description: a YAML file path or a packaged robot name"),
@@ -254,8 +253,7 @@ class TrajectoryNode(Node):
         # 1 kHz ~0.5-1 s of CPU for the circle) on a thread of its own, so this node keeps streaming
         # set-points meanwhile (realtime: the lead is 0.2 s; lockstep: a silent node would leave the
         # controller holding while simulated time runs on); requests wait behind it, in order
-        self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planning",
-                                           initializer=None if self.lockstep else _lower_priority)
+        self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planning", initializer=_normal_scheduling)
         self._waiting: deque[_Request] = deque()
         #: how many ticks the set-points went on while a pick was planned (recent maximum, decaying)
         self._pick_plan_ticks = PICK_PLAN_GUESS_S / self.dt
@@ -313,7 +311,7 @@ class TrajectoryNode(Node):
         k_start = seq.next_start(k_now)
         if head.pick:  # it meets a moving item: plan it for a start after its planning will be done
             k_start += math.ceil(PICK_PLAN_MARGIN * self._pick_plan_ticks)
-        head.started_k = k_now
+        head.started_k, head.started_s = k_now, time.monotonic()
         head.future = self._planner.submit(head.prepare, seq.tail_position, k_start)
         head.future.add_done_callback(lambda _: self._wake.trigger())
 
@@ -329,7 +327,7 @@ class TrajectoryNode(Node):
             try:
                 planned = future.result()
             except DeltaError as exc:
-                self._resolve(head.what, None, str(exc))
+                self._resolve(head.what, None, str(exc), time.monotonic() - head.started_s)
             else:
                 k_now = max(self.last_published_k, 0)
                 if head.pick:  # how far the set-points went on while it was planned, ticks
@@ -341,11 +339,12 @@ class TrajectoryNode(Node):
                                            f"ready at t = {k_now * self.dt:.3f} s: planning it again, later")
                     self._waiting.appendleft(head)
                 else:
-                    self._resolve(head.what, planned, "")
+                    self._resolve(head.what, planned, "", time.monotonic() - head.started_s)
             self._plan_head()
 
-    def _resolve(self, what: str, planned: PlannedMotion | None, why: str) -> None:
-        """Queue a planned request (or refuse it, saying ``why``) under the next request number."""
+    def _resolve(self, what: str, planned: PlannedMotion | None, why: str, took_s: float) -> None:
+        """Queue a planned request (or refuse it, saying ``why``) under the next request number
+        (``took_s``: its planning's wall time, for the log)."""
         self.requests += 1
         n = self.requests
         why = self._loop_problem() or why
@@ -356,7 +355,7 @@ class TrajectoryNode(Node):
                 why = str(exc)
             else:
                 self.was_idle = False
-                self.get_logger().info(f"accepted #{n}: {desc}")
+                self.get_logger().info(f"accepted #{n}: {desc} (planned in {took_s:.2f} s)")
                 self._status(f"accepted #{n}: {desc}")
                 return
         self._reject(n, what, why)
