@@ -17,10 +17,13 @@ overhead, not the computation, set the pace.
   guard condition's callback runs. These entities move to a callback group the executor never
   executes (:class:`LeanCallbackGroup`), so the executor leaves them out of its wait set and
   nothing is handled twice;
-* **services and clients** (lifecycle transitions, parameters, the bringup's calls) are in the
-  same wait set; when one is ready, the executor makes a pass (waits with a zero timeout and runs
-  every callback that is ready), and it makes one every ``housekeeping_period_s`` in any case for
-  the QoS event handlers (lost messages, incompatible QoS) and the executor's tasks.
+* **services and clients** (lifecycle transitions, parameters, the bringup's calls), the QoS event
+  handlers (lost messages, incompatible QoS) and the executor's tasks are the executor's: it makes
+  a pass (waits with a zero timeout and runs every callback that is ready) every
+  ``housekeeping_period_s`` (20 ms), so a request waits at most that long. They are not in the
+  per-message wait set: a lifecycle node has ~13 services, and adding them to it at every wake-up
+  and asking which are ready cost ~20 us of CPU per wake-up (measured), i.e. ~45 us per lockstep
+  tick for the plant and the controller, against a few ms now and then for a service call.
 
 One thread does all of it, so there is no second thread contending for the interpreter lock (a
 hot loop in a thread of its own next to the executor's was measured slower under load).
@@ -87,8 +90,6 @@ class LeanSpinner:
         self._subs: list[Subscription] = []
         self._timers: list[Any] = []
         self._guards: list[Any] = []
-        self._services: list[Any] = []
-        self._clients: list[Any] = []
         self._key: tuple[int, ...] = ()
         self._wait_set: Any = None
         self._context = executor.context
@@ -104,24 +105,23 @@ class LeanSpinner:
         subs = [s for n in self.nodes for s in n.subscriptions]
         timers = [t for n in self.nodes for t in n.timers]
         guards = [g for n in self.nodes for g in n.guards]
-        services = [s for n in self.nodes for s in n.services]
-        clients = [c for n in self.nodes for c in n.clients]
-        key = tuple(id(e) for e in (*subs, *timers, *guards, *services, *clients))
+        key = tuple(id(e) for e in (*subs, *timers, *guards))
         if key == self._key:
             return
         entity: Any
         for entity in (*subs, *timers, *guards):
             entity.callback_group = self._group
         self._subs, self._timers, self._guards = subs, timers, guards
-        self._services, self._clients = services, clients
         self._key = key
-        self._wait_set = _rclpy.WaitSet(len(subs), len(guards), len(timers), len(clients), len(services), 0,
-                                        self._context.handle)
+        self._wait_set = _rclpy.WaitSet(len(subs), len(guards), len(timers), 0, 0, 0, self._context.handle)
 
     # ----- one turn --------------------------------------------------------------------------
     def wait(self, timeout_s: float) -> bool:
-        """Wait up to ``timeout_s`` (a timer due sooner ends it), run what is ready; True when a
-        service or client asks for an executor pass."""
+        """Wait up to ``timeout_s`` (a timer due sooner ends it), run what is ready; True when
+        something was handled."""
+        if not (self._subs or self._timers or self._guards):  # nothing of ours to wait on (rcl refuses an empty set)
+            time.sleep(timeout_s)
+            return False
         ws = self._wait_set
         ws.clear_entities()
         try:
@@ -131,22 +131,18 @@ class LeanSpinner:
                 ws.add_timer(t.handle)
             for g in self._guards:
                 ws.add_guard_condition(g.handle)
-            for e in self._services:
-                ws.add_service(e.handle)
-            for e in self._clients:
-                ws.add_client(e.handle)
         except InvalidHandle:  # a callback destroyed an entity: take the nodes' entities anew
             self.refresh()
             return False
         ws.wait(max(0, int(timeout_s * 1e9)))
         worked = False
-        ready = ws.get_ready_entities("subscription")
+        ready = ws.get_ready_entities("subscription") if self._subs else ()
         if ready:
             for s in self._subs:
                 if s.handle.pointer in ready:
                     self._take(s)
                     worked = True
-        ready = ws.get_ready_entities("timer")
+        ready = ws.get_ready_entities("timer") if self._timers else ()
         if ready:
             for t in self._timers:
                 if t.handle.pointer in ready:
@@ -154,7 +150,7 @@ class LeanSpinner:
                         t.handle.call_timer()
                     t.callback()
                     worked = True
-        ready = ws.get_ready_entities("guard_condition")
+        ready = ws.get_ready_entities("guard_condition") if self._guards else ()
         if ready:
             for g in self._guards:
                 if g.handle.pointer in ready:
@@ -162,7 +158,7 @@ class LeanSpinner:
                     worked = True
         if worked:
             self.wakeups += 1
-        return bool(ws.get_ready_entities("service") or ws.get_ready_entities("client"))
+        return worked
 
     def _take(self, s: Subscription) -> None:
         with_info = s._callback_type is Subscription.CallbackType.WithMessageInfo
@@ -202,8 +198,7 @@ class LeanSpinner:
             self.housekeeping()
             self.refresh()
             next_housekeeping_s = now_s + self.housekeeping_period_s
-        if self.wait(max(0.0, next_housekeeping_s - now_s)):
-            next_housekeeping_s = now_s  # a request or response is waiting: the executor's turn
+        self.wait(max(0.0, next_housekeeping_s - now_s))
         return next_housekeeping_s
 
     def spin(self) -> None:
