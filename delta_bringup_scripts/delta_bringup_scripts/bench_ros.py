@@ -81,6 +81,18 @@ class _Probe:
         self.start = n.create_client(Trigger, ifc.PLANT_START)
         n.create_subscription(MultiDOFJointTrajectory, ifc.CARTESIAN_SETPOINT, rec("cart"), ifc.CONTROL_QOS, raw=True)
         n.create_subscription(JointTrajectory, ifc.JOINT_SETPOINT, rec("joint"), ifc.CONTROL_QOS, raw=True)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        #: the plant's /diagnostics values (its own tick timing in realtime), by the report's stamp (ns)
+        self.plant_reports: list[tuple[int, dict[str, str]]] = []
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                if st.name == "delta: plant":
+                    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                    self.plant_reports.append((stamp, {kv.key: kv.value for kv in st.values}))
+
+        n.create_subscription(DiagnosticArray, ifc.DIAGNOSTICS, on_diag, 10)
         self.spinner = LeanSpinner(SingleThreadedExecutor(), [n])
         self.spinner.refresh()
         self._next_pass = 0.0
@@ -100,6 +112,7 @@ class _Probe:
     def clear(self) -> None:
         for v in self.rx.values():
             v.clear()
+        self.plant_reports.clear()
 
     def spin(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
         if self.node.executor is not self.spinner.executor:  # wait_connected spun it on an executor of its own
@@ -131,6 +144,28 @@ def _latency(src: list[tuple[int, float]], dst: list[tuple[int, float]], at_or_a
         elif stamp in dst_first:
             out.append(dst_first[stamp] - t)
     return np.array([x for x in out if x >= 0.0])
+
+
+def _plant_timing(reports: list[tuple[int, dict[str, str]]]) -> str:
+    """The realtime plant's own figures over the reports (each says its period's rate and
+    percentiles, and the ticks and late ticks so far): the rate from the tick count, the late share,
+    the median and the largest of the reports' p99, the largest max. Independent of what a
+    subscriber loses when the machine is busy."""
+    rows = [(t, v) for t, v in reports if "tick_period_p99_ms" in v]
+    if len(rows) < 2:
+        return "no reports"
+    (t0, v0), (t1, v1) = rows[0], rows[-1]
+    ticks, late = int(v1["ticks"]) - int(v0["ticks"]), int(v1["late_ticks"]) - int(v0["late_ticks"])
+    p99 = np.array([float(v["tick_period_p99_ms"]) for _, v in rows[1:]])
+    mx = max(float(v["tick_period_max_ms"]) for _, v in rows[1:])
+    return (f"{ticks / ((t1 - t0) * 1e-9):.0f} Hz over {(t1 - t0) * 1e-9:.1f} s, {100.0 * late / max(ticks, 1):.2f} % "
+            f"of periods > 2 periods, p99 of each {_reports_period(rows)} report: median {np.median(p99):.3f} ms, "
+            f"largest {p99.max():.3f} ms; max {mx:.3f} ms")
+
+
+def _reports_period(rows: list[tuple[int, dict[str, str]]]) -> str:
+    """The reports' mean spacing, as words ("1 s")."""
+    return f"{(rows[-1][0] - rows[0][0]) * 1e-9 / (len(rows) - 1):.2g} s"
 
 
 def _run_suite(cfg: SuiteConfig, env: dict[str, str], probe: _Probe, measure: Callable[[], None]) -> None:
@@ -437,6 +472,7 @@ def main(argv: list[str] | None = None) -> int:
                 _say(f"  realtime (delta sim --mode realtime --rate {args.rate:g} --record, controller in the plant's "
                      f"loop): {1.0 / np.mean(periods):.0f} Hz achieved; step period {_pct(periods)}; "
                      f"{late:.2f} % of periods > 2 ms")
+                _say(f"    the plant's own tick timing (/diagnostics): {_plant_timing(probe.plant_reports)}")
 
             if args.only in (None, "realtime"):
                 _run_command(["sim", "--mode", "realtime", "--rate", f"{args.rate:g}", "--controller", args.controller,

@@ -16,6 +16,11 @@ command is
 * else the newest command from the controller node, while it is younger than
   ``command_timeout_s``;
 * else the hold law about the position where commands stopped (said once).
+
+The stepper also times its own ticks (:class:`TickTimes`, on ``/diagnostics``): the achieved rate
+and the period's p50 / p99 / max since the last report, and the ticks and late ticks (period over
+``LATE_PERIODS`` control periods) since the start, so the loop's timing is known from the plant
+itself, not from a subscriber that may lose messages when the machine is busy.
 """
 
 from __future__ import annotations
@@ -38,6 +43,51 @@ from delta_sim.stepping.base import (
 
 #: Longest interval integrated in one tick, s.
 MAX_TICK_S = 0.2
+#: A tick whose period (wall time since the previous one) exceeds this many control periods is late.
+LATE_PERIODS = 2.0
+
+
+class TickTimes:
+    """Wall-clock periods between ticks: the loop's achieved rate and jitter.
+
+    Args:
+        period_s: the control period (late: a period over ``LATE_PERIODS`` of it), s.
+        capacity: periods kept for one report (the older ones of a longer report are dropped).
+    """
+
+    def __init__(self, period_s: float, capacity: int = 20000) -> None:
+        if not (0.0 < period_s <= MAX_TICK_S):
+            raise DeltaError(f"period_s must be in (0, {MAX_TICK_S}] s, got {period_s!r}")
+        if capacity < 1:
+            raise DeltaError(f"capacity must be at least 1 period, got {capacity!r}")
+        self.late_s = LATE_PERIODS * period_s
+        self._periods = np.zeros(int(capacity))
+        self._count = 0  # periods since the last report
+        self._since_s = 0.0  # their sum, s
+        self.ticks = 0  # periods since the start
+        self.late = 0
+
+    def add(self, dt_s: float) -> None:
+        """One tick, ``dt_s`` after the previous."""
+        self._periods[self._count % self._periods.size] = dt_s
+        self._count += 1
+        self._since_s += dt_s
+        self.ticks += 1
+        if dt_s > self.late_s:
+            self.late += 1
+
+    def report(self) -> tuple[tuple[str, object], ...]:
+        """Rate and period percentiles since the last report (then a new one starts), ticks and
+        late ticks since the start, as ``/diagnostics`` values."""
+        n = min(self._count, self._periods.size)
+        values: tuple[tuple[str, object], ...] = (("ticks", self.ticks), ("late_ticks", self.late))
+        if n:
+            p50, p99, mx = np.percentile(self._periods[:n], (50.0, 99.0, 100.0)) * 1e3
+            values = (("tick_rate_hz", f"{self._count / self._since_s:.1f}" if self._since_s > 0 else "nan"),
+                      ("tick_period_p50_ms", f"{p50:.3f}"), ("tick_period_p99_ms", f"{p99:.3f}"),
+                      ("tick_period_max_ms", f"{mx:.3f}"), *values)
+        self._count, self._since_s = 0, 0.0
+        return values
 
 
 class RealtimeStepper:
@@ -58,6 +108,7 @@ class RealtimeStepper:
         if period_s is not None and not 0.0 < period_s <= MAX_TICK_S:
             raise DeltaError(f"period_s must be in (0, {MAX_TICK_S}] s, got {period_s!r}")
         self.period_s = period_s
+        self.times = TickTimes(period_s) if period_s is not None else None
         self._owed_s = 0.0
         self.plant = plant
         self.hold = hold
@@ -96,6 +147,8 @@ class RealtimeStepper:
             return out
         dt = now_s - self._last_tick_s
         self._last_tick_s = now_s
+        if self.times is not None and dt > 0.0:
+            self.times.add(dt)
         if self.paused:
             self.stamp_ns = stamp_ns
             out.publications.append(Publication(stamp_ns, self.sample))
@@ -161,10 +214,11 @@ class RealtimeStepper:
                             f"{np.round(self.theta_hold, 4).tolist()} rad")
 
     def condition(self) -> Condition:
-        """For ``/diagnostics``."""
+        """For ``/diagnostics`` (the tick timing since the previous call, :meth:`TickTimes.report`)."""
         values: tuple[tuple[str, object], ...] = (
             ("step", self.k), ("time_s", f"{self.stamp_ns * 1e-9:.6f}"), ("holding", self.holding),
-            ("saturated", self.sample.saturated), *loop_values(self.loop, self.report, self.stamp_ns))
+            ("saturated", self.sample.saturated), *loop_values(self.loop, self.report, self.stamp_ns),
+            *(self.times.report() if self.times is not None else ()))
         if self.fault is not None:
             return Condition(2, f"fault: {self.fault}", values)
         if self.watch.silent:
@@ -176,4 +230,4 @@ class RealtimeStepper:
         return Condition(0, "paused" if self.paused else "running", values)
 
 
-__all__ = ["MAX_TICK_S", "RealtimeStepper"]
+__all__ = ["LATE_PERIODS", "MAX_TICK_S", "RealtimeStepper", "TickTimes"]

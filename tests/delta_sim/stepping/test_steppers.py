@@ -13,7 +13,7 @@ from delta_sim.nodes.plant_config import PlantNodeConfig
 from delta_sim.nodes.plant_node import make_hold
 from delta_sim.plant import DeltaPlant
 from delta_sim.stepping import LockstepStepper, RealtimeStepper
-from delta_sim.stepping.realtime import MAX_TICK_S
+from delta_sim.stepping.realtime import MAX_TICK_S, TickTimes
 
 Q0 = np.array([0.5, 0.5, 0.5])
 DT_NS = 1_000_000
@@ -136,6 +136,36 @@ def test_realtime_in_whole_periods_owes_the_rest_to_the_next_tick(thesis_robot: 
         assert -0.5e-3 - 1e-12 <= lead <= 1.5e-3 + 1e-12
     with pytest.raises(DeltaError, match=r"period_s must be in \(0, 0.2\] s, got 0.0"):
         RealtimeStepper(twin, make_hold(thesis_robot, PlantNodeConfig(time_mode="realtime")), 0.1, period_s=0.0)
+
+
+def test_realtime_times_its_ticks_for_diagnostics(thesis_robot: Robot) -> None:
+    """The loop's own timing on /diagnostics: rate and period percentiles since the last report, ticks
+    and late ticks (period over LATE_PERIODS = 2 control periods) since the start. The tick times are
+    given, so the numbers are exact up to the printed digits (0.1 Hz, 1 us)."""
+    hold = make_hold(thesis_robot, PlantNodeConfig(time_mode="realtime"))
+    st = RealtimeStepper(_plant(thesis_robot, quantized=False), hold, 0.1, period_s=1e-3)
+    t = 10.0
+    st.tick(t, 0)  # starts the clock: no period yet
+    periods = [1e-3] * 98 + [2.5e-3, 1.5e-3]  # one late tick (2.5 ms > 2 ms); 1.5 ms is not late
+    for dt in periods:
+        t += dt
+        st.tick(t, round(t * 1e9))
+    v = dict(st.condition().values)
+    assert v["ticks"] == 100 and v["late_ticks"] == 1
+    assert float(str(v["tick_rate_hz"])) == pytest.approx(100 / sum(periods), abs=0.05)
+    assert float(str(v["tick_period_p50_ms"])) == pytest.approx(1.0, abs=1e-3)
+    # numpy's p99 of 100 periods: 1.5 ms + 0.01 of the way to the largest, 2.5 ms
+    assert float(str(v["tick_period_p99_ms"])) == pytest.approx(1.51, abs=1e-3)
+    assert float(str(v["tick_period_max_ms"])) == pytest.approx(2.5, abs=1e-3)
+    for _ in range(10):  # a new report covers only what came since the last one
+        t += 1e-3
+        st.tick(t, round(t * 1e9))
+    v = dict(st.condition().values)
+    assert v["ticks"] == 110 and v["late_ticks"] == 1 and float(str(v["tick_rate_hz"])) == pytest.approx(1000.0)
+    assert float(str(v["tick_period_max_ms"])) == pytest.approx(1.0, abs=1e-3)
+    assert "tick_rate_hz" not in dict(st.condition().values)  # no tick since: counts only
+    with pytest.raises(DeltaError, match=r"period_s must be in \(0, 0.2\] s, got -1"):
+        TickTimes(-1)
 
 
 def test_realtime_holds_when_commands_stop(thesis_robot: Robot) -> None:
