@@ -17,6 +17,7 @@ TARGETS: dict[str, str] = {
     "motion": "delta_control.bench_motion:main",
     "record": "delta_bringup_scripts.bag.bench:main",
     "hw": "delta_sim.hardware.bench:main",
+    "hw-delay": "delta_control.bench_hw_delay:main",
     "sweep": "delta_control.sweep.bench:main",
     "view": "delta_bringup_scripts.view.bench:main",
 }

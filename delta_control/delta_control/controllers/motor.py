@@ -15,7 +15,13 @@ armature circuit when the plant reports the current, and the static inverse othe
     v = K N omega_mid + R (i* - a i_measured) / (1 - a),   a = exp(-R dt / L)
     v = K N omega_mid + R i*                                  (no current measurement)
 
-(back-EMF feed-forward in both), saturated at the supply voltage. The joint speed changes
+(back-EMF feed-forward in both), saturated at the supply voltage. The deadbeat law assumes the
+voltage applies from the instant the current was measured; in a real-time loop whose command lands
+:attr:`~delta_control.controllers.base.Controller.lookahead_s` later it goes unstable once that
+delay nears a period (measured on the emulated drivers' firmware with scripted time: stable at
+0.8 ms of delay at 1 kHz, oscillating at 1.5 ms; fine at 1.5 ms at 250 Hz). So while the running
+mean of the look-ahead exceeds :data:`DEADBEAT_MAX_LOOKAHEAD` periods (back below
+:data:`DEADBEAT_RESUME_LOOKAHEAD`), the static inverse is used even with a current measurement. The joint speed changes
 within a period (up to ~0.05 rad/s at full torque, i.e. 0.25 N m of rotor damping and 0.3 V
 of back-EMF on the thesis motor), so ``i*`` uses the predicted speed at the end of the period
 and the back-EMF the speed at its middle (``omega_hat`` plus the acceleration estimated from
@@ -35,6 +41,13 @@ from delta_control.controllers.observer import ExtendedStateObserver
 from delta_control.reference import ReferenceSample
 from delta_description import Robot
 from delta_description.validation import FloatArray
+
+#: Above this running mean of the look-ahead, in control periods, the deadbeat current law is off.
+DEADBEAT_MAX_LOOKAHEAD = 0.6
+#: ... and back on below this (hysteresis: a jittery look-ahead does not toggle the law).
+DEADBEAT_RESUME_LOOKAHEAD = 0.45
+#: Weight of each step's look-ahead in the running mean.
+LOOKAHEAD_SMOOTHING = 0.05
 
 
 class TorqueToVoltage(Controller):
@@ -78,6 +91,9 @@ class TorqueToVoltage(Controller):
         self.inner.reset()
         self._observer.reset()
         self._omega_prev: FloatArray | None = None
+        self._lookahead_mean = 0.0
+        #: the deadbeat current law is on (off while the look-ahead is too long for it)
+        self.deadbeat = True
 
     def _omega(self, measurement: JointMeasurement) -> FloatArray:
         state = getattr(self.inner, "last_state", None)
@@ -97,7 +113,13 @@ class TorqueToVoltage(Controller):
         i_star = (cmd.value + self._bn * (omega + accel * self.dt)) / self._nk
         emf = self._emf * (omega + 0.5 * accel * self.dt)
         current = getattr(measurement, "current_a", None)
-        if self.use_current_feedback and current is not None:
+        self._lookahead_mean += LOOKAHEAD_SMOOTHING * (self.lookahead_s - self._lookahead_mean)
+        periods = self._lookahead_mean / self.dt
+        if self.deadbeat and periods > DEADBEAT_MAX_LOOKAHEAD:
+            self.deadbeat = False
+        elif not self.deadbeat and periods < DEADBEAT_RESUME_LOOKAHEAD:
+            self.deadbeat = True
+        if self.use_current_feedback and current is not None and self.deadbeat:
             i_meas = np.asarray(current, dtype=np.float64)
             raw = emf + self._r * (i_star - self._a * i_meas) / (1.0 - self._a)
         else:
@@ -107,4 +129,4 @@ class TorqueToVoltage(Controller):
                        cmd.iterations, cmd.compute_time_s)
 
 
-__all__ = ["TorqueToVoltage"]
+__all__ = ["DEADBEAT_MAX_LOOKAHEAD", "DEADBEAT_RESUME_LOOKAHEAD", "LOOKAHEAD_SMOOTHING", "TorqueToVoltage"]

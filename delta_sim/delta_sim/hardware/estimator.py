@@ -28,6 +28,7 @@ from delta_sim.hardware.config import SerialConfig
 from delta_sim.motor import DCMotor
 
 FloatArray = NDArray[np.float64]
+_HOME_SWITCH = int(P.MotorFlag.HOME_SWITCH)  # a plain int: enum operators cost ~2 us each, per motor per STATUS
 
 
 @dataclass(frozen=True)
@@ -120,7 +121,7 @@ class StatusEstimator:
             self._vel = self._vel + (h / (tau + h)) * (raw - self._vel) if tau > 0.0 else raw
             emf = (volts - m.resistance_ohm * current - m.inductance_h * (current - i0) / h) / kn
         self._prev = (t, rel, current)
-        switch = tuple(bool(mm.flags & P.MotorFlag.HOME_SWITCH) for mm in st.motors)
+        switch = tuple(bool(mm.flags & _HOME_SWITCH) for mm in st.motors)
         # (JointSample copies each array read-only)
         sample = JointSample(t, rel + self.offset_rad, self._vel, kn * current, current, volts, any(switch), saturated)
         return Estimate(sample, rel, (switch[0], switch[1], switch[2]), h, raw, emf, supply)

@@ -106,6 +106,8 @@ class GlobalFlag(IntFlag):
 def flag_names(flags: int, kind: type[IntFlag]) -> list[str]:
     """Names of the single bits of ``kind`` set in ``flags``, lower case with spaces
     (``flag_names(0x05, MotorFlag) == ["over-current", "home switch"]``)."""
+    if not flags:  # the usual case, per STATUS: no enum iteration (it cost ~0.1 ms a STATUS)
+        return []
     return [_FLAG_TEXT.get(m.name or "", (m.name or "").lower().replace("_", " "))
             for m in kind if m.value & (m.value - 1) == 0 and flags & m.value]
 

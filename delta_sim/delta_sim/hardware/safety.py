@@ -50,6 +50,7 @@ REENABLE_PERIOD_S = 0.1
 CONSECUTIVE_FACTOR = 1.5
 #: Driver states in which the motors are driven (the encoder check applies).
 DRIVING_STATES = (P.DriverState.ENABLED, P.DriverState.WATCHDOG)
+_LATCHED_BITS = int(P.MotorFlag.LATCHED)
 
 
 @dataclass(frozen=True)
@@ -78,9 +79,9 @@ def motor_faults(st: P.Status) -> list[str]:
     """``"joint j: flag, flag"`` for every motor of ``st`` with latched fault flags."""
     out = []
     for j, m in enumerate(st.motors):
-        names = P.flag_names(m.flags & P.MotorFlag.LATCHED, P.MotorFlag)
-        if names:
-            out.append(f"joint {j + 1}: {', '.join(names)}")
+        bits = m.flags & _LATCHED_BITS  # plain ints: this runs at every STATUS
+        if bits:
+            out.append(f"joint {j + 1}: {', '.join(P.flag_names(bits, P.MotorFlag))}")
     return out
 
 

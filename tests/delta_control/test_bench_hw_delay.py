@@ -1,0 +1,46 @@
+"""The hardware loop's delay in scripted time (delta_control.bench_hw_delay): the thesis circle
+through the emulated firmware, what the delay costs and what the compensation gets back."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from delta_control.bench_hw_delay import run_delayed_circle
+from delta_description.errors import ParameterError
+
+
+def _rms_mm(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(e**2)) * 1e3)
+
+
+def test_delay_costs_tracking_and_the_compensation_gets_it_back() -> None:
+    """250 Hz (delta hw's default), short thesis circle, ctc in the loop, motor actuation.
+
+    * No delay: the mechanism's own floor (quantized counts at 9.9e-5 rad, period means of duty
+      and current, 4 ms control period): measured RMS 0.0145 mm; bound 0.02 mm.
+    * 1.5 ms + U(0, 0.5 ms) of delay (what the emulated drivers show here): the error grows with it,
+      measured 0.038 mm plain and 0.018 mm compensated (delta bench hw-delay). Bounds: plain above
+      1.8x the floor, compensated within 1.5x of it and under half the plain error."""
+    floor = run_delayed_circle(250.0, 0.0, compensate=False)
+    plain = run_delayed_circle(250.0, 0.0015, 0.0005, compensate=False, seed=1)
+    comp = run_delayed_circle(250.0, 0.0015, 0.0005, compensate=True, seed=1)
+    assert not (floor.fault or plain.fault or comp.fault)
+    assert floor.error_m.size == plain.error_m.size == comp.error_m.size == 750  # 3 s at 250 Hz
+    assert _rms_mm(floor.error_m) < 0.02
+    assert _rms_mm(plain.error_m) > 1.8 * _rms_mm(floor.error_m)
+    assert _rms_mm(comp.error_m) < 1.5 * _rms_mm(floor.error_m)
+    assert _rms_mm(comp.error_m) < 0.5 * _rms_mm(plain.error_m)
+    assert "compensated" in comp.summary() and "RMS" in comp.summary()
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    ({"rate_hz": 5000.0, "delay_s": 0.0}, "rate must be 50..2000 Hz"),
+    ({"rate_hz": 250.0, "delay_s": -1e-3}, "delay_s must be finite and >= 0 s, got -0.001"),
+    ({"rate_hz": 250.0, "delay_s": 0.0, "jitter_s": math.nan}, "jitter_s must be finite"),
+])
+def test_bad_settings_are_refused(kw: dict[str, float], match: str) -> None:
+    with pytest.raises(ParameterError, match=match):
+        run_delayed_circle(**kw)  # type: ignore[arg-type]
