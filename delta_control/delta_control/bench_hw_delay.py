@@ -54,9 +54,18 @@ class DelayRun:
 
 
 def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, compensate: bool = True,
-                       seed: int = 0, short: bool = True) -> DelayRun:
+                       seed: int = 0, short: bool = True, stamp_mode: str = "taken", stall_s: float = 0.0,
+                       stall_period_s: float = 0.5) -> DelayRun:
     """The thesis circle on the emulated firmware at ``rate_hz`` with commands landing ``delay_s +
     U(0, jitter_s)`` after their STATUS (module docstring).
+
+    ``stamp_mode`` "taken" (the bridge's default: the loop gets the reading's own time and, with
+    ``compensate``, a look-ahead of its age when handled + ``delay_s + jitter_s / 2``) or "arrival"
+    (the reading stamped when handled, no look-ahead: the bridge before the driver clock). With
+    ``stall_s`` > 0 the host stalls for that long every ``stall_period_s`` (a loaded machine): the
+    readings taken meanwhile are handled at the stall's end, at once. The bridge's safety checks
+    (:class:`~delta_sim.hardware.safety.SafetySupervisor`: the encoder/back-EMF check) run on
+    every reading; a latch is reported as a fault.
 
     Raises:
         ParameterError: a rate outside 50..2000 Hz, a negative or non-finite delay or jitter.
@@ -72,12 +81,17 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
     from delta_sim.hardware.config import SerialConfig
     from delta_sim.hardware.estimator import StatusEstimator
     from delta_sim.hardware.firmware import DriverFirmware
+    from delta_sim.hardware.safety import SafetySupervisor
     from delta_sim.motor import DCMotor
     from delta_sim.plant import DeltaPlant
 
+    if not (math.isfinite(stall_period_s) and stall_period_s > stall_s):
+        raise ParameterError(f"stall_period_s must be longer than stall_s = {stall_s!r} s, got {stall_period_s!r}")
     if not (math.isfinite(rate_hz) and 50.0 <= rate_hz <= 2000.0):
         raise ParameterError(f"rate must be 50..2000 Hz (the drivers' status periods), got {rate_hz!r}")
-    for name, v in (("delay_s", delay_s), ("jitter_s", jitter_s)):
+    if stamp_mode not in ("taken", "arrival"):
+        raise ParameterError(f"stamp_mode must be 'taken' or 'arrival', got {stamp_mode!r}")
+    for name, v in (("delay_s", delay_s), ("jitter_s", jitter_s), ("stall_s", stall_s)):
         if not (math.isfinite(v) and v >= 0.0):
             raise ParameterError(f"{name} must be finite and >= 0 s, got {v!r}")
     robot = load_robot("thesis_delta")
@@ -106,11 +120,13 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
         fw.receive(P.encode_frame(start, seq), 0.0)
         seq += 1
     rng = np.random.default_rng(seed)
-    lookahead = delay_s + 0.5 * jitter_s if compensate else 0.0
+    supervisor = SafetySupervisor(cfg.status_timeout_s, cfg.encoder_mismatch_rad_s, period)
     pending: list[tuple[float, bytes]] = []  # (landing time s, frame), in landing order
+    inbox: list[tuple[float, float, P.Status]] = []  # (time the host handles it, taken, STATUS)
     t, t_end = 0.0, float(samples.t[-1] - samples.t[0])
     times: list[float] = []
     thetas: list[np.ndarray] = []
+    latch = ""
     while t <= t_end:
         while chunks and stamps[chunks[0].start] * 1e-9 <= t + SETPOINT_LEAD_S:  # sent ahead, as the live stream
             c = chunks.pop(0)
@@ -119,11 +135,22 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
         while pending and pending[0][0] <= t:
             fw.receive(pending.pop(0)[1], t)
         for _, msg in parser.feed(fw.poll(t)):
-            if not isinstance(msg, P.Status):
-                continue
-            times.append(t)
-            thetas.append(np.array(plant.true_joints[0]))
-            res = loop.step(round(t * 1e9), est.update(msg).sample, t, lookahead)
+            if isinstance(msg, P.Status):
+                times.append(t)
+                thetas.append(np.array(plant.true_joints[0]))
+                k = int(t / stall_period_s) if stall_s > 0.0 else -1
+                held = stall_s > 0.0 and k > 0 and t < k * stall_period_s + stall_s  # the host is stalled
+                inbox.append((k * stall_period_s + stall_s if held else t, t, msg))
+        while inbox and inbox[0][0] <= t:
+            _, taken, msg = inbox.pop(0)
+            e = est.update(msg)
+            found = supervisor.on_status(t, msg, e)
+            if found is not None and not latch:
+                latch = found.text
+            age = t - taken
+            # the age counts up to one period, as in SerialEventStepper (a reading handled later was held up)
+            stamp, ahead = (t, 0.0) if stamp_mode == "arrival" else (taken, min(age, period) + delay_s + 0.5 * jitter_s)
+            res = loop.step(round(stamp * 1e9), e.sample, t, ahead if compensate else 0.0)
             if res is not None:
                 duty = volts_to_duty(res[0], est.direction, supply_voltage(msg, motor))
                 pending.append((t + delay_s + rng.uniform(0.0, jitter_s), P.encode_frame(P.Command.duty(duty), seq)))
@@ -131,9 +158,11 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
                 seq += 1
         if fw.state != P.DriverState.ENABLED:
             break
-        t = min(fw.next_status_s, pending[0][0]) if pending else fw.next_status_s
+        t = min([fw.next_status_s, *(p[0] for p in pending[:1]), *(m[0] for m in inbox[:1])])
     last_event = fw.events[-1] if fw.events else ""
     fault = "" if fw.state == P.DriverState.ENABLED else f"drivers {fw.state.name}: {last_event}"
+    if latch:
+        fault = f"{fault}; the bridge's check latched: {latch}" if fault else f"the bridge's check latched: {latch}"
     tt = np.array(times)
     desired = np.stack([np.interp(tt, samples.t - samples.t[0], samples.cartesian_position[:, i]) for i in range(3)],
                        axis=1)

@@ -113,6 +113,36 @@ def test_torque_to_voltage_static_and_deadbeat(thesis_robot: Robot) -> None:
     np.testing.assert_allclose(cmd.value, mot.resistance_ohm * i_star / (1 - a), rtol=1e-9)
 
 
+def test_motor_mode_leaves_the_deadbeat_law_while_the_lookahead_is_long(thesis_robot: Robot) -> None:
+    """The deadbeat current law is off once the running mean of the look-ahead passes 0.6 periods
+    and back on below 0.45 (hysteresis); off, the command from zero current is the static inverse
+    v = R i* (what a 1.5 ms delay at 1 kHz needs: scripted-time runs in delta bench hw-delay)."""
+    from delta_control.controllers.motor import DEADBEAT_MAX_LOOKAHEAD, LOOKAHEAD_SMOOTHING
+    from delta_sim.motor import DCMotor
+
+    mot = DCMotor.from_actuator(thesis_robot.actuator)
+    dt = 1e-3
+    wrap = TorqueToVoltage(PDGravityController(ControllerModel(thesis_robot, include_actuator_inertia=True), dt),
+                           thesis_robot)
+    assert not wrap.predicts and wrap.deadbeat  # PD + gravity does not predict; the law is on at first
+    th = np.full(3, 0.35)
+    i_star = wrap.inner.model.gravity(th) / (mot.gear_ratio * mot.torque_constant_nm_per_a)  # type: ignore[attr-defined]
+    meas, ref = _Meas(th, current=np.zeros(3)), ReferenceSample.hold(th)
+    wrap.lookahead_s = 1.5e-3
+    # the running mean m_k = 1.5 ms (1 - (1 - w)^k) passes 0.6 ms after k = ln(1 - 0.4) / ln(1 - w) steps
+    k_off = math.ceil(math.log(1.0 - DEADBEAT_MAX_LOOKAHEAD / 1.5) / math.log(1.0 - LOOKAHEAD_SMOOTHING))
+    for _ in range(k_off - 1):
+        wrap.step(0.0, meas, ref)
+    assert wrap.deadbeat
+    cmd = wrap.step(0.0, meas, ref)
+    assert not wrap.deadbeat
+    np.testing.assert_allclose(cmd.value, mot.resistance_ohm * i_star, rtol=1e-9)  # at rest: no back-EMF
+    wrap.lookahead_s = 0.0
+    for _ in range(200):  # the mean decays below 0.45 ms: the law comes back
+        wrap.step(0.0, meas, ref)
+    assert wrap.deadbeat
+
+
 def test_controllers_reject_bad_measurements(thesis_robot: Robot) -> None:
     ctc = ComputedTorqueController(ControllerModel(thesis_robot), 1e-3)
     ref = ReferenceSample.hold(np.full(3, 0.35))

@@ -239,7 +239,8 @@ class PlantNode(LifecycleNode):
         sc = self.serial_cfg
         if isinstance(backend, StreamingBackend) and sc is not None:
             stepper: Stepper = SerialEventStepper(backend, cfg.command_timeout_s, sc.command_max_age_s, self.loop,
-                                                  self.loop_lock, sc.delay_compensation and sc.reading_stamp == "taken")
+                                                  self.loop_lock, sc.delay_compensation and sc.reading_stamp == "taken",
+                                                  max_age_s=sc.status_period_s)
             if self._wake is None:
                 self._wake = self.create_guard_condition(self._on_wake)
             backend.release()

@@ -20,6 +20,7 @@ health once.
 
 from __future__ import annotations
 
+import math
 import re
 import threading
 import time
@@ -59,12 +60,16 @@ class SerialEventStepper:
         delay_compensation: the loop acts for the instant its command reaches the drivers
             (:meth:`on_sample`).
         clock: the monotonic clock the loop's compute time is measured with, s.
+        max_age_s: the longest reading age the look-ahead counts, s (the plant node: one status
+            period).
     """
 
     def __init__(self, bridge: StreamingBackend, command_timeout_s: float, command_max_age_s: float,
                  loop: InLoopController | None = None, lock: threading.Lock | None = None,
-                 delay_compensation: bool = False, clock: Callable[[], float] = time.monotonic) -> None:
+                 delay_compensation: bool = False, clock: Callable[[], float] = time.monotonic,
+                 max_age_s: float = math.inf) -> None:
         self.bridge = bridge
+        self.max_age_s = float(max_age_s)
         self._clock = clock
         self.loop = loop
         self.delay_compensation = bool(delay_compensation)
@@ -93,8 +98,12 @@ class SerialEventStepper:
         (in-loop controller). The reading is stamped when it was taken.
 
         With ``delay_compensation`` the loop acts for the instant its command will reach the
-        drivers: the reading's age now, plus the loop's compute time (a running mean), plus the
-        bridge's :meth:`~delta_sim.StreamingBackend.downlink_s`.
+        drivers: the reading's age now (at most ``max_age_s``), plus the loop's compute time (a
+        running mean), plus the bridge's :meth:`~delta_sim.StreamingBackend.downlink_s`. A reading
+        handled later than ``max_age_s`` was held up (a stall: the ones after it follow at once and
+        supersede its command); predicting it that far ahead only misleads the controller's
+        observer (in scripted time, a 60 ms stall every 0.37 s at 250 Hz: RMS 0.77 mm uncapped,
+        0.62 mm capped at one period, 0.64 mm without compensation; ``delta bench hw-delay``).
 
         Hold and release are decided here too (never on the executor while a loop runs), so the
         two threads never race over the bridge's hold. The bridge calls this without holding any
@@ -106,7 +115,8 @@ class SerialEventStepper:
         stamp_ns = stamp_now_ns - round((now_s - taken_s) * 1e9)
         with self.lock:
             start = self._clock()
-            ahead = (start - taken_s) + self.compute_s + self.bridge.downlink_s() if self.delay_compensation else 0.0
+            age = min(start - taken_s, self.max_age_s)
+            ahead = age + self.compute_s + self.bridge.downlink_s() if self.delay_compensation else 0.0
             try:
                 res = self.loop.step(stamp_ns, sample, now_s, ahead)
             except DeltaError as exc:
