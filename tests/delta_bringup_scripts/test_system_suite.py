@@ -213,9 +213,10 @@ def test_single_process_suite_reaches_a_target(ros_env: dict[str, str]) -> None:
 def test_realtime_suite_closes_the_loop_in_the_plant(ros_env: dict[str, str], tmp_path: Path,
                                                      circle_bounds: Callable[..., tuple[float, float, float]]
                                                      ) -> None:
-    """``delta sim --mode realtime``: no controller node; the plant runs the controller on its wall
-    clock with set-points looked up by stamp. Measured: target 0.01-0.05 mm, circle RMS ~0.08 mm,
-    median ~0.04 mm (over DDS to the controller node it was ~60 mm before set-points were sent ahead)."""
+    """``delta sim --mode realtime`` (1 kHz): no controller node; the plant runs the controller on its
+    wall clock with set-points looked up by stamp, sent ``lead_s`` = 0.2 s ahead; motions are planned
+    off the node's streaming thread, so the set-points never run out while the circle is planned
+    (~0.5 s of CPU at 1 kHz, more than the lead)."""
     sim = DeltaProcess(["sim", "--mode", "realtime", "--record", str(tmp_path)], ros_env)
     try:
         sim.expect("Ctrl-C to stop", 90.0)
@@ -229,19 +230,33 @@ def test_realtime_suite_closes_the_loop_in_the_plant(ros_env: dict[str, str], tm
         m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
         assert out.returncode == 0 and m is not None, out.stdout + out.stderr
         n, rms, med, mx = int(m.group(1)), float(m.group(2)), float(m.group(3)), float(m.group(4))
-        # realtime, 200 Hz, measured on the project VM (10 runs, 2026-12-14, 5 of them recording):
-        # quiet machine: median 0.047-0.144 mm, RMS 0.10-0.88 mm, max 0.87-9.3 mm, bag RMS
-        # 0.15-0.38 mm; in a full CI run while two other test suites shared the 2 cores: median
-        # 1.17 mm, RMS 7.5 mm, max 70 mm. Bounds: tests/conftest.py (twice the worst median; worst
-        # RMS / max plus one 350 ms stall) on the loaded figures: this is a smoke test of the
-        # wall-clock path; its precision is the quiet figure, shown by delta bench ros / hw.
+        # realtime, 1 kHz, measured on the project VM (2026-12-15, load 3-7 from other agents, a
+        # SCHED_FIFO driver emulator among them): median 0.036-0.060 mm, RMS 0.067-0.77 mm, max
+        # 0.34-8.1 mm. Bounds: tests/conftest.py (twice the worst median; worst RMS / max plus one
+        # 350 ms stall) on the 200 Hz figures of a full CI run while two other test suites shared the
+        # 2 cores (median 1.17 mm, RMS 7.5 mm, max 70 mm), which 1 kHz stays under: this is a smoke
+        # test of the wall-clock path; its precision is the quiet figure, shown by delta bench ros.
         med_max, rms_max, max_max = circle_bounds(1.17, 7.5, 70.0)
         assert n > 1000 and med < med_max and rms < rms_max and mx < max_max, out.stdout
     finally:
         code = sim.stop(signal.SIGINT)
     assert code == 0, sim.tail()
-    # the real-time bag analyses like a lockstep one: set-points interpolated at the plant's stamps
     bag = next(tmp_path.glob("delta_*"))
+    # the trajectory node kept streaming while it planned the circle (~0.5 s of CPU at 1 kHz, more
+    # than the 0.2 s lead; its log says how long it took): its set-point chunks (one per 50 ms) went
+    # out at most 0.4 s apart (lead + one chunk + 0.15 s for a busy moment; 0.10 s measured quiet,
+    # 0.29-0.32 s under load 3-8), or half the planning time on a machine so busy that planning took
+    # longer. Planned on the node's executor, the stream stopped for the whole planning (measured:
+    # 1.03 s at load 7, circle RMS 6.8 mm, max 72 mm)
+    from delta_bringup_scripts.bag.reader import read_bag
+
+    planned = re.search(r"accepted #\d+: circle: .* \(planned in ([0-9.]+) s\)", "\n".join(sim.lines))
+    assert planned is not None, sim.tail()
+    sent = np.array([c.publish_time_ns for c in read_bag(bag, [ifc.CARTESIAN_SETPOINT]).by_topic(
+        ifc.CARTESIAN_SETPOINT)]) * 1e-9
+    longest = float(np.diff(sent).max())
+    assert sent.size > 100 and longest < max(0.4, 0.5 * float(planned.group(1))), (longest, planned.group(0))
+    # the real-time bag analyses like a lockstep one: set-points interpolated at the plant's stamps
     out = _delta(ros_env, "analyze", str(bag), "--json", str(tmp_path / "a.json"))
     assert out.returncode == 0, out.stdout + out.stderr
     metrics = json.loads((tmp_path / "a.json").read_text())["metrics"]

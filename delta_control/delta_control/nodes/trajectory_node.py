@@ -67,6 +67,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 from collections import deque
 from collections.abc import Callable
@@ -587,10 +588,11 @@ class TrajectoryNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Console script ``delta_trajectory_node``."""
+    # The planning thread holds the GIL while it plans; a 1 ms switch interval (default 5 ms) hands
+    # it to the streaming thread sooner. Set by the process, so nodes composed elsewhere keep theirs.
+    sys.setswitchinterval(0.001)
     return run_node(NODE_NAME, TrajectoryNode, argv)
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main())
