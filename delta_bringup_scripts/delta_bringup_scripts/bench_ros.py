@@ -8,10 +8,14 @@ Measures, with the real node processes (own ROS domain, localhost discovery):
   controller in the plant's loop, the recorder running): achieved plant rate and the jitter of its
   step period (p50/p99/max, share of periods over 2 ms, from the stamps of
   ``/delta/joint_states``), over ``--seconds``;
-* **hardware path** (``--only hw``): ``delta driver-emulator``, ``delta hw [--rate]``, ``delta
-  target`` and ``--circles`` runs of ``delta circle``: the circle's RMS / median / max as
-  ``delta circle`` prints them, the CPU share of the emulator and of each node process over each
-  circle, and the lockstep figure of the same circle (the in-process runner) as the limit;
+* **hardware path** (``--only hw``): ``delta driver-emulator``, ``delta hw [--rate] [FLAGS]``
+  (``--hw-variant FLAGS``, repeatable: variants one after the other in one run), ``delta target``
+  and ``--circles`` runs of ``delta circle``: the circle's RMS / median / max as ``delta circle``
+  prints them (readings at their stamps), the *true* error of each circle (the emulator's own
+  joint angles at each STATUS against the set-point at that instant), the CPU share of the
+  emulator and of each node process over each circle, the plant node's by thread, its look-ahead,
+  loop compute time and reading age, and the lockstep figure of the same circle (the in-process
+  runner) as the limit;
 * **latencies** (receive times in a probe process): joint state -> the command answering it;
   Cartesian set-point -> joint set-point (the IK hop); set-point -> the first command at or after
   its stamp.
@@ -241,6 +245,32 @@ def _true_circle_error(trace: list[tuple[float, ...]], setpoints: list[bytes], w
     return np.asarray(np.linalg.norm(tool - desired[ok], axis=1))
 
 
+def _thread_cpu_s(pid: int) -> dict[int, float]:
+    """CPU time so far of each thread of a process, s (Linux /proc)."""
+    import os
+
+    out: dict[int, float] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        out[int(task.name)] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return out
+
+
+def _thread_split(pid: int, before: dict[int, float], after: dict[int, float], wall_s: float) -> str:
+    """The plant node's CPU over ``wall_s`` by thread, % of one core: the main thread (the executor:
+    publishing), the busiest other (the serial link's I/O thread: parsing, the in-loop controller),
+    the rest (DDS)."""
+    used = {t: after[t] - before.get(t, 0.0) for t in after}
+    main = used.pop(pid, 0.0)
+    busiest = max(used.values(), default=0.0)
+    rest = sum(used.values()) - busiest
+    return (f"executor thread {main / wall_s * 100:.0f}, I/O thread {busiest / wall_s * 100:.0f}, "
+            f"other threads {rest / wall_s * 100:.0f}")
+
+
 def _hw_measure(args: argparse.Namespace, env: dict[str, str], flags: list[str]) -> None:
     """``delta driver-emulator`` + ``delta hw [FLAGS]`` + ``delta circle`` (N runs), as a user runs
     them; the circle's RMS / median / max as ``delta circle`` prints them (measured readings at
@@ -273,8 +303,10 @@ def _hw_measure(args: argparse.Namespace, env: dict[str, str], flags: list[str])
         m = re.search(r"final error ([0-9.]+) mm", out.stdout)
         _say(f"    target: final error {m.group(1) if m else '?'} mm")
         pids = {"emulator": emu.proc.pid, **hw.pids()}
+        plant_pid = pids.get("plant_node")
         for k in range(args.circles):
             cpu0 = {n: _cpu_s(p) for n, p in pids.items()}
+            threads0 = _thread_cpu_s(plant_pid) if plant_pid else {}
             cart.start()
             t0 = time.monotonic()
             out = run_delta(["circle", "--timeout", "60"], env, 120.0)
@@ -286,6 +318,9 @@ def _hw_measure(args: argparse.Namespace, env: dict[str, str], flags: list[str])
                    if m else f"no result (exit {out.returncode}): {out.stdout[-300:]} {out.stderr[-300:]}")
             _say(f"    circle {k + 1}: {res}")
             _say("      CPU over the circle, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
+            if plant_pid:
+                split = _thread_split(plant_pid, threads0, _thread_cpu_s(plant_pid), wall)
+                _say(f"      plant node by thread, % of one core: {split}")
             cart.stop()
             circles.append((t0, t1))
         diag = cart.plant_diagnostics()

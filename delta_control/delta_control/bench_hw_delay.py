@@ -30,6 +30,8 @@ from delta_description.errors import ParameterError
 #: defaults: the loop's buffer holds 2000 samples, not a whole circle at 1 kHz).
 SETPOINT_CHUNK = 50
 SETPOINT_LEAD_S = 0.2
+#: How often the host stalls in ``delta bench hw-delay --stall-ms`` (not a multiple of the periods), s.
+STALL_PERIOD_S = 0.37
 
 
 @dataclass(frozen=True)
@@ -177,19 +179,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--delays-ms", type=float, nargs="+", default=[0.0, 0.5, 1.0, 1.5], metavar="MS")
     parser.add_argument("--jitter-ms", type=float, default=0.5, metavar="MS",
                         help="the landing time's spread, U(0, jitter) (default 0.5)")
+    parser.add_argument("--stall-ms", type=float, default=0.0, metavar="MS",
+                        help="the host stalls this long every 0.37 s (default 0: never); adds a row with the "
+                             "readings stamped on arrival (the bridge before its driver clock)")
     parser.add_argument("--full", action="store_true", help="the whole circle (default: the short one)")
     args = parser.parse_args(argv)
+    stall = args.stall_ms * 1e-3
     print("delta bench hw-delay: thesis circle, ctc in the loop, motor actuation, emulated firmware, scripted "
           "time; true tool error at each STATUS")
+    if stall > 0.0:
+        print(f"  the host stalls {args.stall_ms:g} ms every {STALL_PERIOD_S:g} s")
     for rate in args.rates:
         for d in args.delays_ms:
-            for comp in (False, True):
-                if d == 0.0 and comp:
-                    continue
+            variants = [("arrival", False)] if stall > 0.0 else []
+            variants += [("taken", False)] + ([("taken", True)] if d > 0.0 or stall > 0.0 else [])
+            for stamps, comp in variants:
                 run = run_delayed_circle(rate, d * 1e-3, args.jitter_ms * 1e-3 if d > 0.0 else 0.0, comp,
-                                         short=not args.full)
-                print("  " + run.summary(), flush=True)
+                                         short=not args.full, stamp_mode=stamps, stall_s=stall,
+                                         stall_period_s=STALL_PERIOD_S)
+                print(f"  {stamps:<7} " + run.summary(), flush=True)
     return 0
 
 
-__all__ = ["SETPOINT_CHUNK", "SETPOINT_LEAD_S", "DelayRun", "main", "run_delayed_circle"]
+__all__ = ["SETPOINT_CHUNK", "SETPOINT_LEAD_S", "STALL_PERIOD_S", "DelayRun", "main", "run_delayed_circle"]
