@@ -69,6 +69,8 @@ class SuiteConfig:
     trajectory_extra: tuple[tuple[str, Any], ...] = ()
     #: Further IK-node parameters as (name, value) pairs.
     ik_extra: tuple[tuple[str, Any], ...] = ()
+    #: Further controller-node parameters as (name, value) pairs.
+    controller_extra: tuple[tuple[str, Any], ...] = ()
     #: The bringup drives the plant node's lifecycle (configure, activate) and prints it; False:
     #: the plant configures and activates itself at start-up (``autostart``).
     managed: bool = False
@@ -131,7 +133,7 @@ def suite_parameters(cfg: SuiteConfig) -> dict[str, dict[str, Any]]:
                      **in_loop,
                      **dict(cfg.plant_extra)},
         IK.name: {"robot": cfg.robot, **dict(cfg.ik_extra)},
-        CONTROLLER.name: ctrl,
+        CONTROLLER.name: {**ctrl, **dict(cfg.controller_extra)},
         TRAJECTORY.name: {**common, "preview_steps": preview, "initial_position_rad": start_list,
                           "scenario": cfg.scenario, "scenario_short": cfg.scenario_short,
                           **dict(cfg.trajectory_extra)},

@@ -16,9 +16,11 @@ import os
 from delta_description.errors import ParameterError
 
 
-def set_realtime_priority(priority: int) -> str:
+def set_realtime_priority(priority: int, whole_process: bool = False) -> str:
     """Run the *calling thread* (and the threads it starts from now on) under ``SCHED_FIFO`` at
-    ``priority`` (1..99; 0 = leave the scheduling alone). Returns what happened, for the log."""
+    ``priority`` (1..99; 0 = leave the scheduling alone); with ``whole_process`` every thread the
+    process has already started too (the DDS threads that deliver its messages: a loop whose
+    messages wait for a normal thread to be scheduled gains little). Returns what happened, for the log."""
     if priority <= 0:
         return "normal scheduling"
     if not 1 <= priority <= 99:
@@ -29,7 +31,16 @@ def set_realtime_priority(priority: int) -> str:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as exc:  # PermissionError without CAP_SYS_NICE
         return f"SCHED_FIFO {priority} refused ({exc.strerror or exc}): normal scheduling"
-    return f"SCHED_FIFO priority {priority}"
+    if not whole_process:
+        return f"SCHED_FIFO priority {priority}"
+    threads = 1
+    for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else ():
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            threads += 1
+        except OSError:  # a thread that just ended
+            continue
+    return f"SCHED_FIFO priority {priority}, every thread of the process ({threads - 1})"
 
 
 __all__ = ["set_realtime_priority"]

@@ -72,9 +72,18 @@ def sim_with_view(ros_env: dict[str, str]) -> Iterator[int]:
                             env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     out = Lines(proc)
     try:
-        port = out.until(lambda s: (m := re.search(r"serving ws://127\.0\.0\.1:(\d+)", s)) and int(m.group(1)), 40)
-        out.until(lambda s: "Ctrl-C to stop" in s, 40)
-        yield port
+        # the view (its own process, at a lower priority) and the suite come up in either order
+        got: dict[str, int] = {}
+
+        def both(line: str) -> bool:
+            if m := re.search(r"serving ws://127\.0\.0\.1:(\d+)", line):
+                got["port"] = int(m.group(1))
+            if "Ctrl-C to stop" in line:
+                got["up"] = 1
+            return len(got) == 2
+
+        out.until(both, 60)
+        yield got["port"]
     finally:
         proc.send_signal(signal.SIGTERM)
         try:

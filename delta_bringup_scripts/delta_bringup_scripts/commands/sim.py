@@ -17,7 +17,8 @@ if TYPE_CHECKING:
 #: recorder running (docs/benchmarks.md, "realtime 1 kHz").
 LOCKSTEP_RATE_HZ = 1000.0
 REALTIME_RATE_HZ = 1000.0
-#: ``delta sim --mode realtime``: SCHED_FIFO priority of the plant node's loop (as ``delta hw``'s)
+#: ``delta sim``: SCHED_FIFO priority of the robot's loop (realtime: the plant node's, as ``delta hw``'s;
+#: lockstep: the plant's and the controller node's)
 REALTIME_PRIORITY = 40
 
 HELP = "start the simulated robot: every node as its own process (Ctrl-C stops them all)"
@@ -58,9 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"control rate (default {LOCKSTEP_RATE_HZ:g} in lockstep and {REALTIME_RATE_HZ:g} in "
                              "realtime, Hz)")
     parser.add_argument("--realtime-priority", type=int, default=REALTIME_PRIORITY, metavar="N",
-                        help="realtime: run the plant node's loop (plant and in-loop controller) under SCHED_FIFO at "
-                             "N when the OS allows (root or CAP_SYS_NICE; as delta hw); 0 = normal scheduling (default "
-                             f"{REALTIME_PRIORITY}; lockstep: always normal scheduling)")
+                        help="run the robot's loop under SCHED_FIFO at N when the OS allows (root or CAP_SYS_NICE; as "
+                             "delta hw): realtime, the plant node's loop (plant and in-loop controller); lockstep, the "
+                             "plant and the controller node, every thread; 0 = normal scheduling (default "
+                             f"{REALTIME_PRIORITY})")
     parser.add_argument("--actuation", choices=("torque", "motor"), default=None,
                         help="plant input: joint torque (default) or motor volts")
     parser.add_argument("--gains", type=Path, default=None, metavar="FILE",
@@ -111,10 +113,14 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
     """The bringup configuration of the parsed ``delta sim`` arguments."""
     from delta_bringup_scripts.bringup import SuiteConfig
 
-    # realtime only: in lockstep the plant and the controller take every core they get, and under
-    # SCHED_FIFO they would starve everything else (the recorder, the clients). The set-point chain
-    # (trajectory and IK nodes) works lead_s = 0.2 s ahead: normal scheduling
-    priority = max(0, int(args.realtime_priority)) if args.mode == "realtime" else 0
+    # realtime: the plant node's loop (with the controller in it). Lockstep: the plant and the
+    # controller node, every thread of both: they take turns on each tick's critical path and block
+    # in between (together ~1 core at 1x real time on 2 cores), so other processes keep the rest;
+    # measured at load ~7: 0.94-0.99x real time against 0.58-0.79x under normal scheduling
+    # (docs/benchmarks.md). The set-point chain (trajectory and IK nodes) works ahead (chunks, lead):
+    # normal scheduling, as are the recorder, the view and the clients.
+    priority = max(0, int(args.realtime_priority))
+    lockstep_priority = priority if args.mode == "lockstep" else 0
     return SuiteConfig(controller=args.controller, time_mode=args.mode, robot=args.robot or "thesis_delta",
                        rate_hz=args.rate or (LOCKSTEP_RATE_HZ if args.mode == "lockstep" else REALTIME_RATE_HZ),
                        actuation=args.actuation, scenario=args.scenario,
@@ -124,7 +130,8 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
                        controller_in_loop=args.mode == "realtime" and not args.controller_node and not args.scenario,
                        managed=not args.single_process,
                        gains_file="" if args.gains is None else str(Path(args.gains).resolve()),
-                       plant_extra=(("realtime_priority", priority),))
+                       plant_extra=(("realtime_priority", priority),),
+                       controller_extra=(("realtime_priority", lockstep_priority),))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -14,3 +14,4 @@ controller_node:
     gains_file: ""
     setpoint_timeout_s: 1.0
     state_timeout_s: 1.0
+    realtime_priority: 0

@@ -39,7 +39,7 @@ from delta_description.ros import interfaces as ifc
 from delta_description.ros.cdr import decode_joint_setpoint, decode_joint_state, encode_joint_state
 from delta_description.ros.convert import diagnostic_array
 from delta_description.ros.params import ParamSpec, declare_parameters, load_defaults
-from delta_description.ros.run import run_node
+from delta_description.ros.run import apply_realtime_priority, run_node
 from delta_sim.backend import JointSample
 
 NODE_NAME = "controller_node"
@@ -66,6 +66,9 @@ PARAMS = [
               min=0.01, max=600.0),
     ParamSpec("state_timeout_s", float, "wall time without a joint state (after the first) before the plant "
               "is reported silent, s", min=0.01, max=600.0),
+    ParamSpec("realtime_priority", int, "run this node (every thread, the DDS ones too) under SCHED_FIFO at this "
+              "priority when the OS allows (delta sim, lockstep: the plant and the controller take turns on "
+              "the critical path of every tick); 0 = normal scheduling", min=0, max=99),
 ]
 
 
@@ -103,6 +106,7 @@ class ControllerNode(Node):
         self.create_subscription(JointState, ifc.JOINT_STATES, self._on_state,
                                  ifc.CONTROL_QOS if self.lockstep else ifc.LATEST_QOS, raw=True)
         self.create_timer(0.02, self._watchdog)
+        apply_realtime_priority(self, p["realtime_priority"], whole_process=True)
         self.get_logger().info(f"controller up: {p['controller']} ({p['actuation']}), {p['time_mode']}, "
                                f"{p['rate_hz']:g} Hz")
 

@@ -12,14 +12,15 @@ from rclpy.node import Node
 from delta_description.errors import DeltaError
 
 
-def apply_realtime_priority(node: Node, priority: int) -> None:
-    """Put the calling thread (and the threads it starts from now on) under SCHED_FIFO at
-    ``priority`` when the OS allows (:func:`delta_description.realtime.set_realtime_priority`;
-    0 = leave it) and log what happened. Nodes call it from their constructor."""
+def apply_realtime_priority(node: Node, priority: int, whole_process: bool = False) -> None:
+    """Put the calling thread (and the threads it starts from now on; with ``whole_process`` every
+    thread of the process) under SCHED_FIFO at ``priority`` when the OS allows
+    (:func:`delta_description.realtime.set_realtime_priority`; 0 = leave it) and log what happened.
+    Nodes call it from their constructor."""
     if priority:
         from delta_description.realtime import set_realtime_priority
 
-        node.get_logger().info(f"scheduling: {set_realtime_priority(priority)}")
+        node.get_logger().info(f"scheduling: {set_realtime_priority(priority, whole_process)}")
 
 
 def make_executor() -> Executor:

@@ -187,6 +187,8 @@ class PlantNode(LifecycleNode):
             self.loop = load_control_loop(cfg) if cfg.controller else None
             if cfg.time_mode == "realtime":  # before the backend starts its threads: they inherit it
                 apply_realtime_priority(self, cfg.realtime_priority)
+            else:  # lockstep: every thread, the DDS ones that deliver the commands too
+                apply_realtime_priority(self, cfg.realtime_priority, whole_process=True)
             self.cfg, self.serial_cfg = cfg, serial
             self.backend = self._make_backend(robot, cfg, serial)
             self._hold = make_hold(robot, cfg) if serial is None else None
