@@ -431,6 +431,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="delta hw flags of one variant of the hw measurement, e.g. \"--reading-stamp arrival "
                              "--no-delay-compensation\" (repeat to compare variants in one run; '' = the defaults; "
                              "default: the defaults only)")
+    from delta_bringup_scripts.commands.sim import REALTIME_PRIORITY
+
+    parser.add_argument("--realtime-priority", type=int, default=REALTIME_PRIORITY, metavar="N",
+                        help="lockstep: the plant and controller nodes under SCHED_FIFO at N, as delta sim runs them "
+                             f"(default {REALTIME_PRIORITY}; 0 = normal scheduling)")
     args = parser.parse_args(argv)
     import rclpy
 
@@ -442,7 +447,9 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.init()
         probe = _Probe()
         try:
-            _say(f"delta bench ros: {args.controller}, {args.rate:g} Hz, ROS_DOMAIN_ID {lease.domain_id}")
+            sched = f"SCHED_FIFO {args.realtime_priority}" if args.realtime_priority > 0 else "normal scheduling"
+            _say(f"delta bench ros: {args.controller}, {args.rate:g} Hz, ROS_DOMAIN_ID {lease.domain_id}, lockstep "
+                 f"plant and controller: {sched}")
 
             def lockstep_measure() -> None:
                 probe.spin(30.0, until=lambda: len(probe.rx["state"]) > 200)  # past start-up
@@ -460,8 +467,11 @@ def main(argv: list[str] | None = None) -> int:
                 _say(f"    Cartesian set-point -> joint set-point (IK node): "
                       f"{_pct(_latency(probe.rx['cart'], probe.rx['joint']))}")
 
+            prio = (("realtime_priority", max(0, args.realtime_priority)),)
             if args.only in (None, "lockstep"):
-                _run_suite(SuiteConfig(controller=args.controller, rate_hz=args.rate), env, probe, lockstep_measure)
+                _run_suite(SuiteConfig(controller=args.controller, rate_hz=args.rate, plant_extra=prio,
+                                       controller_extra=prio), env, probe,
+                           lockstep_measure)
             probe.clear()
 
             def circle_measure() -> None:
@@ -489,7 +499,8 @@ def main(argv: list[str] | None = None) -> int:
 
             if args.only in (None, "circle"):
                 _run_suite(SuiteConfig(controller=args.controller, rate_hz=args.rate, scenario="thesis-circle",
-                                       scenario_short=True, max_steps=3001, start_paused=True), env, probe,
+                                       scenario_short=True, max_steps=3001, start_paused=True, plant_extra=prio,
+                                       controller_extra=prio), env, probe,
                            circle_measure)
             probe.clear()
 
