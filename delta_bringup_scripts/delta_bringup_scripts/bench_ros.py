@@ -217,20 +217,14 @@ def _true_circle_error(trace: list[tuple[float, ...]], setpoints: list[bytes], w
     from delta_description.ros.cdr import decode_cartesian_setpoint
     from delta_kinematics import DeltaKinematics
 
-    stamps: list[np.ndarray] = []
-    points: list[np.ndarray] = []
-    for data in setpoints:
+    ts = np.zeros(0, dtype=np.int64)
+    ps = np.zeros((0, 3))
+    for data in setpoints:  # in arrival order; as the loop's SetpointBuffer: a chunk replaces all from its stamp on
         t_ns, offsets, pos, _, _ = decode_cartesian_setpoint(data)
-        stamps.append(t_ns + offsets)
-        points.append(pos)
-    if not stamps:
+        keep = ts < t_ns
+        ts, ps = np.concatenate([ts[keep], t_ns + offsets]), np.concatenate([ps[keep], pos])
+    if ts.size == 0:
         return np.zeros(0)
-    ts = np.concatenate(stamps)
-    ps = np.concatenate(points)
-    order = np.argsort(ts, kind="stable")
-    ts, ps = ts[order], ps[order]
-    keep = np.append(np.diff(ts) > 0, True)  # a re-sent stamp: the newest
-    ts, ps = ts[keep], ps[keep]
     rec = [r for r in trace if t0 <= r[0] <= t1]
     if not rec:
         return np.zeros(0)

@@ -23,6 +23,22 @@ if TYPE_CHECKING:
     from delta_sim.hardware.config import SerialConfig
 
 HELP = "start the suite on the serial motor drivers (real robot or delta driver-emulator) instead of the plant"
+#: Default control rate with the controller in the bridge's loop, Hz. With readings stamped when the
+#: boards took them and the delay compensated, the loop itself tracks the circle better at 1 kHz
+#: than at 250 Hz on the 2-core VM, but the trajectory node, planning at the control rate on its
+#: executor, then failed to answer `delta circle` within 10 s under load (test_hw_system, twice):
+#: 1 kHz becomes the default once planning leaves the executor (docs/benchmarks.md, "2026-12-15,
+#: session 5: hw").
+IN_LOOP_RATE_HZ = 250.0
+#: ... and with ``--controller-node`` (the loop closed over DDS), Hz.
+CONTROLLER_NODE_RATE_HZ = 250.0
+
+
+def rate_hz(args: argparse.Namespace) -> float:
+    """The control rate of the parsed arguments (``--rate``, or the default of the loop's kind)."""
+    if args.rate is not None:
+        return float(args.rate)
+    return CONTROLLER_NODE_RATE_HZ if args.controller_node else IN_LOOP_RATE_HZ
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,10 +56,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(less precise, see docs/serial_protocol.md; the default with --controller-node: the "
                              "deadbeat law on a current measured 5-10 ms earlier over DDS trips the over-current "
                              "limit)")
-    parser.add_argument("--rate", type=float, default=250.0, metavar="HZ",
-                        help="status/command exchange rate = control rate (default 250: what the whole Python/DDS "
-                             "suite sustains on a shared 2-core machine; the link itself does 500-1000, see "
-                             "delta bench hw)")
+    parser.add_argument("--rate", type=float, default=None, metavar="HZ",
+                        help=f"status/command exchange rate = control rate (default {IN_LOOP_RATE_HZ:g}, "
+                             f"{CONTROLLER_NODE_RATE_HZ:g} with --controller-node; 1000 tracks better with the "
+                             "in-loop controller, but the trajectory node's planning at that rate does not always "
+                             "keep up on a loaded 2-core machine yet: docs/benchmarks.md, hw)")
     group = parser.add_argument_group("serial drivers (the plant node's serial.* parameters)")
     add_flags(group, SerialConfig, defaults={"counts_per_rev": "the robot's actuator", "gear_ratio":
                                              "the robot's actuator"})
@@ -81,7 +98,7 @@ def serial_config(args: argparse.Namespace) -> SerialConfig:
         raise ParameterError("delta hw: --port is required: the serial device of the driver boards "
                              "(delta driver-emulator prints it)")
     return SerialConfig(**{"counts_per_rev": (float(a.encoder_counts_per_rev),) * 3,
-                           "gear_ratio": (float(a.gear_ratio),) * 3, **given, "rate_hz": float(args.rate)})
+                           "gear_ratio": (float(a.gear_ratio),) * 3, **given, "rate_hz": rate_hz(args)})
 
 
 def suite_config(args: argparse.Namespace, serial: SerialConfig) -> SuiteConfig:
@@ -94,7 +111,7 @@ def suite_config(args: argparse.Namespace, serial: SerialConfig) -> SuiteConfig:
     chain_priority = max(0, int(args.realtime_priority) - 10)  # trajectory and IK nodes
     return SuiteConfig(
         controller=args.controller or ("pdg" if args.controller_node else "ctc"), time_mode="realtime",
-        robot=args.robot or "thesis_delta", rate_hz=float(args.rate),
+        robot=args.robot or "thesis_delta", rate_hz=rate_hz(args),
         actuation=args.actuation or ("torque" if args.controller_node else "motor"),
         controller_in_loop=not args.controller_node, backend="serial", managed=True,
         plant_extra=(*as_params(serial, SERIAL_PREFIX).items(), ("realtime_priority", int(args.realtime_priority))),
@@ -108,6 +125,6 @@ def run(args: argparse.Namespace) -> int:
 
     serial = serial_config(args)
     cfg = suite_config(args, serial)
-    print(f"delta hw: plant node -> serial drivers on {serial.port} ({serial.baud} baud, {args.rate:g} Hz); "
+    print(f"delta hw: plant node -> serial drivers on {serial.port} ({serial.baud} baud, {rate_hz(args):g} Hz); "
           f"homing ({serial.homing}) in its configure transition, before the controller starts", flush=True)
     return run_suite(cfg, "delta hw", record=args.record, connect_timeout=args.connect_timeout, view=view_argv(args))
