@@ -72,14 +72,15 @@ def test_preempting_target_and_conveyor_over_dds(ros_env: dict[str, str]) -> Non
     try:
         sim.expect("Ctrl-C to stop", 90.0)
         # a long move, so that the preempting goal arrives in its middle however fast the loop runs here
-        move = DeltaProcess(["target", "0.15", "0.0", "-0.7", "--duration", "4", "--no-wait"], ros_env)
+        # (lockstep runs at up to ~2x real time here; starting the next client takes 2-3 s of wall time)
+        move = DeltaProcess(["target", "0.15", "0.0", "-0.7", "--duration", "12", "--no-wait"], ros_env)
         move.expect(r"accepted #\d+: target", 30.0)
         assert move.proc.wait(timeout=30) == 0
         now = DeltaProcess(["target", "-0.1", "0.05", "-0.68", "--now", "--timeout", "120"], ros_env)
         m = now.expect(r"accepted #\d+: target \[-0.1, 0.05, -0.68\] m now: from t = ([0-9.]+) s at ([0-9.]+) m/s, "
                        r"[0-9.]+ s jerk-limited, 1 motion\(s\) replaced", 30.0)
         k_switch, speed = round(float(m.group(1)) / DT), float(m.group(2))
-        assert speed >= 0.001  # it replaced a moving set-point (a 4 s quintic is slow at first)
+        assert speed >= 0.001  # it replaced a moving set-point (a 12 s quintic is slow at first)
         assert now.proc.wait(timeout=120) == 0, now.tail()
         now.stop()
         assert re.search(r"arrived in [0-9.]+ s wall; final error 0\.0[0-9]+ mm", "\n".join(now.lines))

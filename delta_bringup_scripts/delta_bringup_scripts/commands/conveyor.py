@@ -55,11 +55,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="give up if no trajectory node is found within S seconds (default 10)")
 
 
+#: the lean spin loop of the executor's current nodes, and its next executor pass (monotonic s)
+_SPINNERS: dict[tuple[int, ...], list[Any]] = {}
+
+
 def _spin(client: Any, executor: Any, seconds: float) -> None:
-    """Take every message as it comes (one callback per call): the tool position arrives every tick."""
+    """Take every message as it comes, for ``seconds``: the executor's nodes on a lean spin loop
+    (:class:`~delta_description.ros.spinner.LeanSpinner`, every ready message per wake-up). The tool
+    position arrives every tick -- ~2,000 a second with lockstep at ~2x real time -- more than an
+    executor's one callback per turn takes."""
+    from delta_description.ros.spinner import LeanSpinner
+
+    nodes = list(executor.get_nodes())
+    key = tuple(id(n) for n in nodes)
+    entry = _SPINNERS.get(key)
+    if entry is None:
+        _SPINNERS.clear()
+        spinner = LeanSpinner(executor, nodes)
+        spinner.refresh()
+        entry = _SPINNERS[key] = [spinner, 0.0]
     end = time.monotonic() + seconds
     while True:
-        executor.spin_once(timeout_sec=0.002)
+        entry[1] = entry[0].spin_once(time.monotonic(), min(entry[1], end))
         client.signals.check()
         if time.monotonic() >= end:
             return
@@ -90,8 +107,15 @@ def run(args: argparse.Namespace) -> int:
         client.wait_for_subscriber(conveyor.pub_items, args.connect_timeout)
         executor.add_node(client.node)
         executor.add_node(conveyor)
-        end = time.monotonic() + 3.0  # lockstep: /clock ticks (every 10 steps) while the loop runs
+        # lockstep: the plant publishes /clock (every 10 steps while the loop runs); wait for its first
+        # message as long as a publisher of it is in the graph (a busy machine may take seconds to match)
+        from delta_description.ros import interfaces as ifc
+
+        start = time.monotonic()
+        end = start + args.connect_timeout
         while conveyor.clock_ns < 0 and time.monotonic() < end:
+            if time.monotonic() - start > 3.0 and conveyor.count_publishers(ifc.CLOCK) == 0:
+                break  # no /clock after 3 s: realtime
             _spin(client, executor, 0.05)
         lockstep = conveyor.clock_ns >= 0
         if not lockstep:

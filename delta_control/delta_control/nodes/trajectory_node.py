@@ -105,7 +105,8 @@ ITEM_STAMP_MAX_AGE_S = 60.0
 #: a conveyor pick is planned to start this many times its expected planning time after now (it
 #: meets a moving item, so it is planned for one start), and planned again, later, if that passed
 PICK_PLAN_MARGIN = 1.5
-#: the planning time of the first pick, before one was measured, s (~0.15 s of CPU at 1 kHz)
+#: the planning time of the first pick, before one was measured, s of wall time (~0.15 s of CPU at 1 kHz;
+#: in lockstep counted in ticks at the rate simulated time runs, up to ~2x real time)
 PICK_PLAN_GUESS_S = 0.2
 #: plans of one pick at most (then it is refused with the start it missed)
 PICK_PLAN_ATTEMPTS = 3
@@ -257,7 +258,9 @@ class TrajectoryNode(Node):
         self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planning", initializer=_normal_scheduling)
         self._waiting: deque[_Request] = deque()
         #: how many ticks the set-points went on while a pick was planned (recent maximum, decaying)
-        self._pick_plan_ticks = PICK_PLAN_GUESS_S / self.dt
+        self._pick_plan_ticks = 0.0
+        #: recent (tick, wall time) of /clock: how fast simulated time runs (lockstep runs at any rate)
+        self._clock_marks: deque[tuple[int, float]] = deque(maxlen=50)
         self._wake = self.create_guard_condition(self._planned)  # triggered by the planning thread
         self.was_idle = True
         self._status("idle")
@@ -311,7 +314,8 @@ class TrajectoryNode(Node):
         k_now = max(self.last_published_k, 0)
         k_start = seq.next_start(k_now)
         if head.pick:  # it meets a moving item: plan it for a start after its planning will be done
-            k_start += math.ceil(PICK_PLAN_MARGIN * self._pick_plan_ticks)
+            first_guess = PICK_PLAN_GUESS_S * self._ticks_per_s()  # before one was measured
+            k_start += math.ceil(PICK_PLAN_MARGIN * max(self._pick_plan_ticks, first_guess))
         head.started_k, head.started_s = k_now, time.monotonic()
         head.future = self._planner.submit(head.prepare, seq.tail_position, k_start)
         head.future.add_done_callback(lambda _: self._wake.trigger())
@@ -342,6 +346,8 @@ class TrajectoryNode(Node):
                 else:
                     self._resolve(head.what, planned, "", time.monotonic() - head.started_s)
             self._plan_head()
+        if self.lockstep and self.last_clock_k >= 0:
+            self._stream_ahead()  # set-points held back for a pick go on (the plant waits for them)
 
     def _resolve(self, what: str, planned: PlannedMotion | None, why: str, took_s: float) -> None:
         """Queue a planned request (or refuse it, saying ``why``) under the next request number
@@ -559,9 +565,20 @@ class TrajectoryNode(Node):
         self.pub.publish(encode_cartesian_setpoint(stamp_ns, self.dt_ns, p, v, a))  # CDR bytes: ms cheaper
         self.last_published_k = max(self.last_published_k, k + count - 1)
 
+    def _ticks_per_s(self) -> float:
+        """Ticks per wall second: the control rate in realtime; in lockstep as /clock ran over the last
+        ~0.5 s (the control rate until it has), since a plan made in wall time costs that many ticks."""
+        marks = self._clock_marks
+        if self.lockstep and len(marks) >= 2 and marks[-1][1] > marks[0][1] and marks[-1][0] > marks[0][0]:
+            return (marks[-1][0] - marks[0][0]) / (marks[-1][1] - marks[0][1])
+        return 1.0 / self.dt
+
     def _on_clock(self, msg: Clock) -> None:
         k = time_ns(msg.clock) // self.dt_ns
-        self.monitor.clock(k, time.monotonic())
+        now = time.monotonic()
+        self.monitor.clock(k, now)
+        if not self._clock_marks or k > self._clock_marks[-1][0]:
+            self._clock_marks.append((k, now))
         # Normally /clock moved on and set-points are kept ``lockstep_ahead`` ticks ahead of it. A
         # repeated clock means the plant is waiting (a sample was lost, e.g. before every
         # subscription matched): send the set-points from tick k on again.
@@ -572,6 +589,23 @@ class TrajectoryNode(Node):
             return
         self.last_clock_k = k
         self.last_published_k = max(self.last_published_k, k - 1)  # start-up (or a jump): continue from k
+        self._stream_ahead()
+
+    def _planning_pick(self) -> bool:
+        """A conveyor pick is being planned (lockstep: simulated time waits for it, see below)."""
+        head = self._waiting[0] if self._waiting else None
+        return head is not None and head.pick and head.future is not None and not head.future.done()
+
+    def _stream_ahead(self) -> None:
+        """Lockstep: keep the set-points ``lockstep_ahead`` ticks ahead of /clock -- except while a
+        conveyor pick is planned: its item moves with simulated time, which runs at whatever rate
+        this machine gives (up to ~2x real time), while the plan takes wall time; so the set-points
+        already sent run out and the loop waits (the plant and the controller blocked, the planner
+        has the cores) until the plan is queued (:meth:`_planned` streams on). A plan longer than the
+        controller's ``setpoint_timeout_s`` makes it hold, and time runs on."""
+        if self._planning_pick():
+            return
+        k = self.last_clock_k
         while self.last_published_k < k + self.lockstep_ahead:
             j = self.last_published_k + 1
             self._publish(j, j * self.dt_ns, self.chunk)
