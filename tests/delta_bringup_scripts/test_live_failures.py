@@ -173,7 +173,8 @@ def test_respawned_controller_finishes_the_move(ros_env: dict[str, str], probe: 
     try:
         assert probe.spin(20.0, until=lambda: len(probe.ee) > 10)
         start = probe.ee[-1].copy()
-        cmd = DeltaProcess(["target", *(str(c) for c in goal), "--duration", "2", "--timeout", "120"], ros_env)
+        # 6 s of simulated motion: lockstep runs at up to ~2x real time here, and the probe must see it mid-move
+        cmd = DeltaProcess(["target", *(str(c) for c in goal), "--duration", "6", "--timeout", "120"], ros_env)
         cmd.expect(r"delta target: accepted #\d+", 30.0)
         # kill it in the middle: once the tool has covered a fifth of the way
         span = float(np.linalg.norm(goal - start))
