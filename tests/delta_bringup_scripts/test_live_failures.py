@@ -126,7 +126,7 @@ def test_controller_down_refuses_motions_and_signals_end_commands(ros_env: dict[
     try:
         # A waiting command ends cleanly on SIGTERM (as `timeout` sends it) and on Ctrl-C.
         for sig, code, goal in ((signal.SIGTERM, 143, "0.03"), (signal.SIGINT, 130, "-0.03")):
-            cmd = DeltaProcess(["target", goal, "0", "-0.7", "--duration", "2"], ros_env)
+            cmd = DeltaProcess(["target", goal, "0", "-0.7", "--duration", "6"], ros_env)
             cmd.expect(r"delta target: accepted #\d+", 30.0)
             assert cmd.stop(sig, timeout_s=10.0) == code, cmd.tail()
             assert f"delta target: {'stopped (SIGTERM)' if code == 143 else 'interrupted (SIGINT)'}" in cmd.lines
