@@ -427,9 +427,10 @@ def main(argv: list[str] | None = None) -> int:
                              "default: the defaults only)")
     from delta_bringup_scripts.commands.sim import REALTIME_PRIORITY
 
-    parser.add_argument("--realtime-priority", type=int, default=REALTIME_PRIORITY, metavar="N",
-                        help="lockstep: the plant and controller nodes under SCHED_FIFO at N, as delta sim runs them "
-                             f"(default {REALTIME_PRIORITY}; 0 = normal scheduling)")
+    parser.add_argument("--realtime-priority", type=int, default=0, metavar="N",
+                        help="lockstep: the plant and controller nodes under SCHED_FIFO at N, as delta sim "
+                             f"--realtime-priority N runs them (e.g. {REALTIME_PRIORITY}; default 0 = normal "
+                             "scheduling, delta sim's lockstep default)")
     args = parser.parse_args(argv)
     import rclpy
 

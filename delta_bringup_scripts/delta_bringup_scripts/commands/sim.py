@@ -17,8 +17,11 @@ if TYPE_CHECKING:
 #: recorder running (docs/benchmarks.md, "realtime 1 kHz").
 LOCKSTEP_RATE_HZ = 1000.0
 REALTIME_RATE_HZ = 1000.0
-#: ``delta sim``: SCHED_FIFO priority of the robot's loop (realtime: the plant node's, as ``delta hw``'s;
-#: lockstep: the plant's and the controller node's)
+#: ``delta sim --mode realtime``: SCHED_FIFO priority of the plant node's loop (as ``delta hw``'s). In
+#: lockstep the plant and controller run under SCHED_FIFO only when ``--realtime-priority`` is given:
+#: lockstep runs flat out, so under SCHED_FIFO it takes ~1.2 of 2 cores ahead of everything else, and
+#: the planning and the command-line clients the user waits on got slower (docs/benchmarks.md,
+#: "lockstep under SCHED_FIFO": 2x real time under load, but `make demo` 57-61 s against 39 s).
 REALTIME_PRIORITY = 40
 
 HELP = "start the simulated robot: every node as its own process (Ctrl-C stops them all)"
@@ -58,11 +61,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
                         help=f"control rate (default {LOCKSTEP_RATE_HZ:g} in lockstep and {REALTIME_RATE_HZ:g} in "
                              "realtime, Hz)")
-    parser.add_argument("--realtime-priority", type=int, default=REALTIME_PRIORITY, metavar="N",
+    parser.add_argument("--realtime-priority", type=int, default=None, metavar="N",
                         help="run the robot's loop under SCHED_FIFO at N when the OS allows (root or CAP_SYS_NICE; as "
-                             "delta hw): realtime, the plant node's loop (plant and in-loop controller); lockstep, the "
-                             "plant and the controller node, every thread; 0 = normal scheduling (default "
-                             f"{REALTIME_PRIORITY})")
+                             "delta hw): realtime, the plant node's loop (plant and in-loop controller; default "
+                             f"{REALTIME_PRIORITY}); lockstep, the plant and the controller node, every thread "
+                             "(default: normal scheduling; faster on a busy machine, at the cost of everything else); "
+                             "0 = normal scheduling")
     parser.add_argument("--actuation", choices=("torque", "motor"), default=None,
                         help="plant input: joint torque (default) or motor volts")
     parser.add_argument("--gains", type=Path, default=None, metavar="FILE",
@@ -113,14 +117,16 @@ def suite_config(args: argparse.Namespace) -> SuiteConfig:
     """The bringup configuration of the parsed ``delta sim`` arguments."""
     from delta_bringup_scripts.bringup import SuiteConfig
 
-    # realtime: the plant node's loop (with the controller in it). Lockstep: the plant and the
-    # controller node, every thread of both: they take turns on each tick's critical path and block
-    # in between (together ~1 core at 1x real time on 2 cores), so other processes keep the rest;
-    # measured at load ~7: 0.94-0.99x real time against 0.58-0.79x under normal scheduling
-    # (docs/benchmarks.md). The set-point chain (trajectory and IK nodes) works ahead (chunks, lead):
-    # normal scheduling, as are the recorder, the view and the clients.
-    priority = max(0, int(args.realtime_priority))
-    lockstep_priority = priority if args.mode == "lockstep" else 0
+    # realtime: the plant node's loop (with the controller in it), SCHED_FIFO by default. Lockstep,
+    # when asked: the plant and the controller node, every thread of both (they take turns on each
+    # tick's critical path). The set-point chain (trajectory and IK nodes) works ahead (chunks,
+    # lead): normal scheduling, as are the recorder, the view and the clients.
+    asked = args.realtime_priority
+    if args.mode == "realtime":
+        priority = REALTIME_PRIORITY if asked is None else max(0, int(asked))
+        lockstep_priority = 0
+    else:
+        priority = lockstep_priority = 0 if asked is None else max(0, int(asked))
     return SuiteConfig(controller=args.controller, time_mode=args.mode, robot=args.robot or "thesis_delta",
                        rate_hz=args.rate or (LOCKSTEP_RATE_HZ if args.mode == "lockstep" else REALTIME_RATE_HZ),
                        actuation=args.actuation, scenario=args.scenario,
