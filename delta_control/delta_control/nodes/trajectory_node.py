@@ -586,6 +586,7 @@ class TrajectoryNode(Node):
             last = max(self.last_published_k, k + 1)
             for j in range(k, last + 1, self.chunk):
                 self._publish(j, j * self.dt_ns, min(self.chunk, last - j + 1))
+            self._stream_ahead()  # and on, if set-points were held back for a pick no longer planned
             return
         self.last_clock_k = k
         self.last_published_k = max(self.last_published_k, k - 1)  # start-up (or a jump): continue from k
