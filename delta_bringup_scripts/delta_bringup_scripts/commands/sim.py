@@ -21,7 +21,7 @@ REALTIME_RATE_HZ = 1000.0
 #: lockstep the plant and controller run under SCHED_FIFO only when ``--realtime-priority`` is given:
 #: lockstep runs flat out, so under SCHED_FIFO it takes ~1.2 of 2 cores ahead of everything else, and
 #: the planning and the command-line clients the user waits on got slower (docs/benchmarks.md,
-#: "lockstep under SCHED_FIFO": 2x real time under load, but `make demo` 57-61 s against 39 s).
+#: "lockstep under SCHED_FIFO": 2x real time under load, but `make demo` 57-61 s against 39-45 s).
 REALTIME_PRIORITY = 40
 
 HELP = "start the simulated robot: every node as its own process (Ctrl-C stops them all)"
