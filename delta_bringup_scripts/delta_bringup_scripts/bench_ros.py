@@ -39,6 +39,7 @@ from delta_bringup_scripts.bringup import (
     wait_connected,
     write_params_file,
 )
+from delta_bringup_scripts.cpu import cpu_time_s, thread_cpu_times_s
 from delta_bringup_scripts.ros_env import allocate_domain_id, ros_environment
 from delta_bringup_scripts.supervisor import Supervisor
 
@@ -199,14 +200,6 @@ def _run_command(args: list[str], env: dict[str, str], measure: Callable[[], Non
         proc.stop()
 
 
-def _cpu_s(pid: int) -> float:
-    """User + system CPU time of a process and its threads so far, s (Linux /proc)."""
-    import os
-
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def _true_circle_error(trace: list[tuple[float, ...]], setpoints: list[bytes], wall_minus_mono_s: float,
                        t0: float, t1: float) -> np.ndarray:
     """|FK(true joint angles) - desired tool position| (m) at each emulated STATUS between
@@ -237,20 +230,6 @@ def _true_circle_error(trace: list[tuple[float, ...]], setpoints: list[bytes], w
     kin = DeltaKinematics.from_robot(load_robot("thesis_delta"))
     tool = kin.forward(theta[ok], strict=False)
     return np.asarray(np.linalg.norm(tool - desired[ok], axis=1))
-
-
-def _thread_cpu_s(pid: int) -> dict[int, float]:
-    """CPU time so far of each thread of a process, s (Linux /proc)."""
-    import os
-
-    out: dict[int, float] = {}
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:  # the thread ended meanwhile
-            continue
-        out[int(task.name)] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    return out
 
 
 def _thread_split(pid: int, before: dict[int, float], after: dict[int, float], wall_s: float) -> str:
@@ -299,21 +278,21 @@ def _hw_measure(args: argparse.Namespace, env: dict[str, str], flags: list[str])
         pids = {"emulator": emu.proc.pid, **hw.pids()}
         plant_pid = pids.get("plant_node")
         for k in range(args.circles):
-            cpu0 = {n: _cpu_s(p) for n, p in pids.items()}
-            threads0 = _thread_cpu_s(plant_pid) if plant_pid else {}
+            cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
+            threads0 = thread_cpu_times_s(plant_pid) if plant_pid else {}
             cart.start()
             t0 = time.monotonic()
             out = run_delta(["circle", "--timeout", "60"], env, 120.0)
             t1 = time.monotonic()
             wall = t1 - t0
-            cpu = {n: (_cpu_s(p) - cpu0[n]) / wall * 100.0 for n, p in pids.items()}
+            cpu = {n: (cpu_time_s(p) - cpu0[n]) / wall * 100.0 for n, p in pids.items()}
             m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
             res = (f"RMS {m.group(2)} mm, median {m.group(3)} mm, max {m.group(4)} mm ({m.group(1)} samples)"
                    if m else f"no result (exit {out.returncode}): {out.stdout[-300:]} {out.stderr[-300:]}")
             _say(f"    circle {k + 1}: {res}")
             _say("      CPU over the circle, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
             if plant_pid:
-                split = _thread_split(plant_pid, threads0, _thread_cpu_s(plant_pid), wall)
+                split = _thread_split(plant_pid, threads0, thread_cpu_times_s(plant_pid), wall)
                 _say(f"      plant node by thread, % of one core: {split}")
             cart.stop()
             circles.append((t0, t1))

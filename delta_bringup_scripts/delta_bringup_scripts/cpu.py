@@ -19,4 +19,14 @@ def cpu_time_s(pid: int, tid: int | None = None) -> float:
     return (int(fields[11]) + int(fields[12])) / _TICK
 
 
-__all__ = ["cpu_time_s"]
+def thread_cpu_times_s(pid: int) -> dict[int, float]:
+    """CPU time so far of each thread of process ``pid``, s, by thread id (a thread that ended meanwhile
+    is left out)."""
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return {}
+    return {tid: cpu_time_s(pid, tid) for tid in tids if Path(f"/proc/{pid}/task/{tid}").exists()}
+
+
+__all__ = ["cpu_time_s", "thread_cpu_times_s"]

@@ -55,31 +55,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="give up if no trajectory node is found within S seconds (default 10)")
 
 
-#: the lean spin loop of the executor's current nodes, and its next executor pass (monotonic s)
-_SPINNERS: dict[tuple[int, ...], list[Any]] = {}
+class _Spin:
+    """Take every message as it comes: the executor's nodes on a lean spin loop
+    (:class:`~delta_description.ros.spinner.LeanSpinner`, every ready message per wake-up, made anew
+    when the nodes change). The tool position arrives every tick -- ~2,000 a second with lockstep at
+    ~2x real time -- more than an executor's one callback per turn takes."""
 
+    def __init__(self, client: Any, executor: Any) -> None:
+        self.client, self.executor = client, executor
+        self.spinner: Any = None
+        self.nodes: list[Any] = []
+        self.next_pass = 0.0
 
-def _spin(client: Any, executor: Any, seconds: float) -> None:
-    """Take every message as it comes, for ``seconds``: the executor's nodes on a lean spin loop
-    (:class:`~delta_description.ros.spinner.LeanSpinner`, every ready message per wake-up). The tool
-    position arrives every tick -- ~2,000 a second with lockstep at ~2x real time -- more than an
-    executor's one callback per turn takes."""
-    from delta_description.ros.spinner import LeanSpinner
+    def __call__(self, seconds: float) -> None:
+        from delta_description.ros.spinner import LeanSpinner
 
-    nodes = list(executor.get_nodes())
-    key = tuple(id(n) for n in nodes)
-    entry = _SPINNERS.get(key)
-    if entry is None:
-        _SPINNERS.clear()
-        spinner = LeanSpinner(executor, nodes)
-        spinner.refresh()
-        entry = _SPINNERS[key] = [spinner, 0.0]
-    end = time.monotonic() + seconds
-    while True:
-        entry[1] = entry[0].spin_once(time.monotonic(), min(entry[1], end))
-        client.signals.check()
-        if time.monotonic() >= end:
-            return
+        nodes = list(self.executor.get_nodes())
+        if self.spinner is None or nodes != self.nodes:
+            self.spinner, self.nodes, self.next_pass = LeanSpinner(self.executor, nodes), nodes, 0.0
+            self.spinner.refresh()
+        end = time.monotonic() + seconds
+        while True:
+            self.next_pass = self.spinner.spin_once(time.monotonic(), min(self.next_pass, end))
+            self.client.signals.check()
+            if time.monotonic() >= end:
+                return
 
 
 def run(args: argparse.Namespace) -> int:
@@ -103,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
     client = MotionClient(args.connect_timeout)
     conveyor = ConveyorNode(velocity, items, lockstep=True)  # lockstep: /clock exists (checked below)
     executor = rclpy.executors.SingleThreadedExecutor()
+    spin = _Spin(client, executor)
     try:
         client.wait_for_subscriber(conveyor.pub_items, args.connect_timeout)
         executor.add_node(client.node)
@@ -116,20 +117,20 @@ def run(args: argparse.Namespace) -> int:
         while conveyor.clock_ns < 0 and time.monotonic() < end:
             if time.monotonic() - start > 3.0 and conveyor.count_publishers(ifc.CLOCK) == 0:
                 break  # no /clock after 3 s: realtime
-            _spin(client, executor, 0.05)
+            spin(0.05)
         lockstep = conveyor.clock_ns >= 0
         if not lockstep:
             executor.remove_node(conveyor)
             conveyor.destroy_node()
             conveyor = ConveyorNode(velocity, items, lockstep=False)
             executor.add_node(conveyor)
-            _spin(client, executor, 0.5)
+            spin(0.5)
         seen = len(client.watch.statuses)
         conveyor.publish_belt()
         end = time.monotonic() + args.connect_timeout
         verdict = None
         while verdict is None and time.monotonic() < end:
-            _spin(client, executor, 0.05)
+            spin(0.05)
             verdict = next((s for s in client.watch.statuses[seen:] if "belt velocity" in s), None)
         if verdict is None:
             raise DeltaError(f"the trajectory node did not answer the belt velocity within {args.connect_timeout:g} s")
@@ -146,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
         idle_after_all = False
         idle = True  # since the last accepted pick
         while time.monotonic() < t_end:
-            _spin(client, executor, 0.05)
+            spin(0.05)
             for text in client.watch.statuses[seen:]:
                 if (m := _ACCEPTED.match(text)) is not None:
                     picks[int(m.group(1))] = tuple(float(m.group(g)) for g in range(2, 7))
@@ -165,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"delta conveyor: not finished after {args.timeout:g} s ({len(picks)} picked, {len(missed)} missed "
                   f"of {len(items)})")
             return EXIT_TIMEOUT
-        _spin(client, executor, 0.5)
+        spin(0.5)
         _report(client, conveyor, picks, missed, velocity, lockstep)
         return 0
     finally:

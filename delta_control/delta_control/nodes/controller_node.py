@@ -142,7 +142,8 @@ class ControllerNode(Node):
         if self.last_answer is not None and self.last_answer[0] == t_ns:
             self.pub.publish(self.last_answer[1])  # the plant re-sent: our answer was lost
             return
-        sample = JointSample(t_ns * 1e-9, _zero_nan(q), _zero_nan(qd), _zero_nan(effort))
+        q.setflags(write=False)  # decoded with need='p': present and finite, nothing to replace
+        sample = JointSample(t_ns * 1e-9, q, _zero_nan(qd), _zero_nan(effort))
         if not self.lockstep:  # the set-point for this state's stamp (sent ahead by the trajectory node)
             ref = self.setpoints.at(t_ns)
             self.setpoints.prune_before(t_ns)

@@ -116,12 +116,11 @@ class LeanSpinner:
         self._wait_set = _rclpy.WaitSet(len(subs), len(guards), len(timers), 0, 0, 0, self._context.handle)
 
     # ----- one turn --------------------------------------------------------------------------
-    def wait(self, timeout_s: float) -> bool:
-        """Wait up to ``timeout_s`` (a timer due sooner ends it), run what is ready; True when
-        something was handled."""
+    def wait(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` (a timer due sooner ends it) and run what is ready."""
         if not (self._subs or self._timers or self._guards):  # nothing of ours to wait on (rcl refuses an empty set)
             time.sleep(timeout_s)
-            return False
+            return
         ws = self._wait_set
         ws.clear_entities()
         try:
@@ -133,7 +132,7 @@ class LeanSpinner:
                 ws.add_guard_condition(g.handle)
         except InvalidHandle:  # a callback destroyed an entity: take the nodes' entities anew
             self.refresh()
-            return False
+            return
         ws.wait(max(0, int(timeout_s * 1e9)))
         worked = False
         ready = ws.get_ready_entities("subscription") if self._subs else ()
@@ -158,7 +157,6 @@ class LeanSpinner:
                     worked = True
         if worked:
             self.wakeups += 1
-        return worked
 
     def _take(self, s: Subscription) -> None:
         with_info = s._callback_type is Subscription.CallbackType.WithMessageInfo
