@@ -20,10 +20,16 @@ def test_delay_costs_tracking_and_the_compensation_gets_it_back() -> None:
     """250 Hz (delta hw's default), short thesis circle, ctc in the loop, motor actuation.
 
     * No delay: the mechanism's own floor (quantized counts at 9.9e-5 rad, period means of duty
-      and current, 4 ms control period): measured RMS 0.0145 mm; bound 0.02 mm.
+      and current, 4 ms control period): measured RMS 0.0145 mm; bound 0.02 mm, the encoder's
+      quantization carried to the tool: sqrt(3) x (9.9e-5 rad / sqrt(12)) x 0.373 m/rad (the
+      thesis robot's Jacobian column at theta = 0.5 rad) = 0.018 mm.
     * 1.5 ms + U(0, 0.5 ms) of delay (what the emulated drivers show here): the error grows with it,
-      measured 0.038 mm plain and 0.018 mm compensated (delta bench hw-delay). Bounds: plain above
-      1.8x the floor, compensated within 1.5x of it and under half the plain error."""
+      measured 0.038 mm plain and 0.018 mm compensated (delta bench hw-delay). The runs are scripted
+      time with a seeded jitter, so these figures repeat exactly; the bounds say what the mechanism
+      allows: plain above 1.8x the floor (a 1.75 ms mean delay at the circle's 0.157 m/s is 0.27 mm of
+      lag before feedback, far above the floor), compensated within 1.5x of the floor and under half
+      the plain error (the look-ahead removes the mean delay; what is left is the jitter, +/-0.25 ms
+      about its mean, a seventh of it). The last bound has the least room: 0.018 / 0.038 = 0.47."""
     floor = run_delayed_circle(250.0, 0.0, compensate=False)
     plain = run_delayed_circle(250.0, 0.0015, 0.0005, compensate=False, seed=1)
     comp = run_delayed_circle(250.0, 0.0015, 0.0005, compensate=True, seed=1)
