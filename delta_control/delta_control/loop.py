@@ -139,6 +139,11 @@ class ControlLoop:
             return None
         return np.asarray(out.command.value, dtype=np.float64), out.reason
 
+    def prepare(self) -> None:
+        """The controller's :meth:`~delta_control.controllers.base.Controller.prepare`: what its next
+        step can compute before the reading (call it after sending a command)."""
+        self.controller.prepare()
+
     @property
     def hold_position_rad(self) -> np.ndarray:
         """(3,) joint angles the loop holds when set-points are missing, rad."""

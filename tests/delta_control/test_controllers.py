@@ -84,6 +84,72 @@ def test_ctc_torque_is_model_inverse_and_saturates(thesis_robot: Robot) -> None:
     assert cmd.saturated.all()
 
 
+def _ctc_closed_loop(robot: Robot, prepare_between: bool, kick_at: int | None = None, steps: int = 400,
+                     lookahead_s: float = 0.0) -> tuple[np.ndarray, ComputedTorqueController]:
+    """A seeded circle-like reference tracked by ctc on the simulated plant (quantized encoders);
+    ``prepare_between``: the loop calls prepare() after each command, as the nodes do; ``kick_at``:
+    the measurement jumps by 0.01 rad at that step (a push the prediction cannot foresee)."""
+    from delta_sim.plant import DeltaPlant
+
+    plant = DeltaPlant(robot, encoder_quantization=True)
+    th0 = np.array([0.4, 0.45, 0.5])
+    plant.reset(th0)
+    ctc = ComputedTorqueController(ControllerModel(robot), 1e-3)
+    ctc.lookahead_s = lookahead_s
+    taus = []
+    sample = plant.read()
+    for k in range(steps):
+        t = k * 1e-3
+        w = 2.0 * np.pi * np.array([1.0, 1.3, 0.7])
+        ref = ReferenceSample(t, th0 + 0.05 * np.sin(w * t), 0.05 * w * np.cos(w * t), -0.05 * w * w * np.sin(w * t))
+        q = np.array(sample.position_rad) + (0.01 if k == kick_at else 0.0)
+        cmd = ctc.step(t, _Meas(q), ref)
+        taus.append(cmd.value)
+        if prepare_between:
+            ctc.prepare()
+        sample = plant.step(cmd.value, 1e-3)
+    return np.array(taus), ctc
+
+
+@pytest.mark.parametrize("lookahead_s", [0.0, 0.0015])
+def test_ctc_prepare_gives_bit_identical_commands_and_uses_the_prediction(thesis_robot: Robot,
+                                                                          lookahead_s: float) -> None:
+    """prepare() between steps only moves the model terms' evaluation earlier: the commands are
+    bit-identical with or without it. In a quantized closed loop the measurement moves the estimate
+    by <= ~5e-5 rad and ~0.01 rad/s (the observer's correction of one encoder count), well inside the
+    tolerance, so only the first step (no estimate to predict from) evaluates at the estimate."""
+    with_prep, ctc = _ctc_closed_loop(thesis_robot, True, lookahead_s=lookahead_s)
+    without, ctc2 = _ctc_closed_loop(thesis_robot, False, lookahead_s=lookahead_s)
+    np.testing.assert_array_equal(with_prep, without)
+    assert ctc.unprepared_steps == ctc2.unprepared_steps == 1
+
+
+def test_ctc_beyond_the_prediction_tolerance_evaluates_at_the_estimate(thesis_robot: Robot) -> None:
+    """A 0.01 rad jump of the measurement moves the estimate by ~0.45 x 0.01 rad (the observer's
+    position gain), 4x the 1e-3 rad tolerance: that step's terms are evaluated at the estimate, and
+    its command is the law at the estimate exactly (to rounding, 1e-12 relative)."""
+    model = ControllerModel(thesis_robot)
+    ctc = ComputedTorqueController(model, 1e-3)
+    th = np.array([0.4, 0.45, 0.5])
+    hold = ReferenceSample.hold(th)
+    for k in range(50):
+        ctc.step(k * 1e-3, _Meas(th), hold)
+        ctc.prepare()
+    assert ctc.unprepared_steps == 1
+    kicked = th + 0.01
+    cmd = ctc.step(0.05, _Meas(kicked), hold)
+    assert ctc.unprepared_steps == 2
+    theta, omega, d_hat = ctc.last_state
+    v = ctc.kd * (0.0 - omega) + ctc.kp * (th - theta) - d_hat
+    m, h = model.mass_and_bias(theta, omega)
+    np.testing.assert_allclose(cmd.value, np.clip(m @ v + h, -ctc.output_limit, ctc.output_limit), rtol=1e-12, atol=1e-15)
+    # the closed loop with a kick: the same commands with or without prepare() too
+    a, c1 = _ctc_closed_loop(thesis_robot, True, kick_at=200)
+    b, _ = _ctc_closed_loop(thesis_robot, False, kick_at=200)
+    np.testing.assert_array_equal(a, b)
+    assert c1.unprepared_steps >= 2
+
+
 def test_pd_gravity_holds_pose_with_gravity_feedforward(thesis_robot: Robot) -> None:
     model = ControllerModel(thesis_robot)
     pdg = PDGravityController(model, 1e-3)

@@ -102,6 +102,16 @@ class Controller(ABC):
     def step(self, t: float, measurement: JointMeasurement, reference: ReferenceSample) -> Command:
         """One control period: measured positions + reference -> saturated command."""
 
+    def prepare(self) -> None:
+        """Compute now what the next :meth:`step` needs and its measurement cannot change.
+
+        A loop calls it after sending a command, while it waits for the next measurement (in
+        lockstep the plant is stepping then), so that work leaves the measurement-to-command path.
+        Optional and deterministic: :meth:`step` does the same itself when it was not called, so
+        the commands are bit-identical either way. Nothing to do by default.
+        """
+        return None
+
     def saturate(self, raw: FloatArray) -> tuple[FloatArray, BoolArray]:
         """Clip ``raw`` to ``+/- output_limit``; NaN becomes 0 (never emitted). Returns (value, saturated)."""
         raw = np.where(np.isfinite(raw), raw, 0.0)

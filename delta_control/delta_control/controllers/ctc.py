@@ -21,6 +21,14 @@ carried forward by the look-ahead with the acceleration still applied
 (:meth:`~delta_control.controllers.observer.ExtendedStateObserver.predict`), against the
 reference for that instant, which the caller looks up.
 
+The model terms ``M_hat`` and ``h_hat`` (the Pinocchio part of a step, ~30 us of ~100) are
+evaluated at the observer's one-period prediction of the state the law will run at, which does
+not need the new measurement: :meth:`ComputedTorqueController.prepare` computes them while the
+loop waits for it (a lockstep plant is stepping meanwhile). The new measurement moves the estimate
+by the observer's correction only; when that exceeds :attr:`~ComputedTorqueController.prediction_tolerance_rad`
+or :attr:`~ComputedTorqueController.prediction_tolerance_rad_s` (a hard stop, a push, the first steps), the
+terms are evaluated at the estimate itself. Friction ``f_hat`` is always evaluated at the estimate.
+
 Default gains: critically damped outer loop at 40 rad/s (``Kp = 1600 1/s^2``,
 ``Kd = 80 1/s``) and an observer at 200 rad/s.
 """
@@ -51,6 +59,11 @@ class ComputedTorqueController(Controller):
     """
 
     kind: CommandKind = "torque"
+    #: The model terms prepared at the prediction are used while the measurement moves the estimate
+    #: by at most this much (rad, rad/s; see the module docstring and docs/controllers.md for the
+    #: torque error this bounds); beyond, they are evaluated at the estimate.
+    prediction_tolerance_rad: float = 1e-3
+    prediction_tolerance_rad_s: float = 0.05
 
     def __init__(self, model: ControllerModel, dt: float, torque_limit_nm: Any = None,
                  kp: Any = 1600.0, kd: Any = 80.0, ki: Any = 0.0, observer_bandwidth_rad_s: float = 200.0,
@@ -70,6 +83,10 @@ class ComputedTorqueController(Controller):
         self.observer.reset()
         self._integral = np.zeros(3)
         self.last_state: tuple[FloatArray, FloatArray, FloatArray] = (np.zeros(3), np.zeros(3), np.zeros(3))
+        #: (theta, omega) predicted for the next step and M, h (no friction) there; see :meth:`prepare`
+        self._prepared: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        #: steps whose model terms were evaluated at the estimate (no prediction, or beyond the tolerance)
+        self.unprepared_steps = 0
 
     def estimate(self, measurement: JointMeasurement) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Observer update: (theta_hat, omega_hat, d_hat)."""
@@ -90,7 +107,30 @@ class ComputedTorqueController(Controller):
 
     predicts = True
 
+    def prepare(self) -> None:
+        """``M_hat`` and ``h_hat`` at the observer's prediction for the next step (one period plus the
+        look-ahead ahead of the last estimate, with the applied acceleration): the measurement-free
+        part of the next :meth:`step` (see the module docstring)."""
+        if self._prepared is not None or not self.observer.initialized:
+            return
+        theta, omega = self.observer.predict(self.dt + self.lookahead_s)
+        m, h = self.model.rigid_mass_and_bias(theta, omega)
+        self._prepared = (theta, omega, m, h)
+
+    def _model_terms(self, theta: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``M_hat`` and ``h_hat + f_hat`` for the law at ``(theta, omega)``: the prepared terms when the
+        prediction is within the tolerance, else evaluated here."""
+        pre, self._prepared = self._prepared, None
+        if pre is not None:
+            tp, wp, m, h = pre
+            if (float(np.max(np.abs(theta - tp))) <= self.prediction_tolerance_rad
+                    and float(np.max(np.abs(omega - wp))) <= self.prediction_tolerance_rad_s):
+                return m, h + self.model.friction(omega)
+        self.unprepared_steps += 1
+        return self.model.mass_and_bias(theta, omega)
+
     def step(self, t: float, measurement: JointMeasurement, reference: ReferenceSample) -> Command:
+        self.prepare()  # a no-op when the loop already called it: the same terms either way
         theta, omega, d_hat = self.estimate(measurement)
         if self.lookahead_s > 0.0:  # act for the instant the command takes effect (the reference is for it)
             theta, omega = self.observer.predict(self.lookahead_s)
@@ -98,7 +138,8 @@ class ComputedTorqueController(Controller):
         e = reference.position - theta
         e_dot = reference.velocity - omega
         v = reference.acceleration + self.kd * e_dot + self.kp * e + self.ki * self._integral - d_hat
-        cmd = self.apply(theta, omega, v)
+        m, h = self._model_terms(theta, omega)
+        cmd = self.apply(theta, omega, v, m, h)
         if np.any(self.ki > 0.0):
             pushing = cmd.saturated & (np.sign(e) == np.sign(v))
             self._integral = np.where(pushing, self._integral, self._integral + self.dt * e)

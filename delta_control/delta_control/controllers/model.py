@@ -55,9 +55,15 @@ class ControllerModel:
 
     def mass_and_bias(self, theta: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``M(theta)`` (3, 3) kg m^2 and ``h(theta, omega) + f(omega)`` (3,) N m."""
-        m, h = self.dynamics.mass_and_bias(theta, omega)
+        m, h = self.rigid_mass_and_bias(theta, omega)
         bias: FloatArray = h + self.friction(omega)
         return m, bias
+
+    def rigid_mass_and_bias(self, theta: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``M(theta)`` (3, 3) kg m^2 and ``h(theta, omega)`` (3,) N m of the mechanism, without friction
+        (the Pinocchio part: ~30 us, where the friction is ~3 us)."""
+        m, h = self.dynamics.mass_and_bias(theta, omega)
+        return m, h
 
     def gravity(self, theta: FloatArray) -> FloatArray:
         """``G(theta)``, N m: the torque that holds the robot still."""

@@ -95,6 +95,9 @@ class TorqueToVoltage(Controller):
         #: the deadbeat current law is on (off while the look-ahead is too long for it)
         self.deadbeat = True
 
+    def prepare(self) -> None:
+        self.inner.prepare()
+
     def _omega(self, measurement: JointMeasurement) -> FloatArray:
         state = getattr(self.inner, "last_state", None)
         obs = getattr(self.inner, "observer", None)

@@ -178,6 +178,9 @@ class ControllerNode(Node):
         out = encode_joint_state(t_ns, effort=cmd.value)
         self.pub.publish(out)
         self.last_answer = (t_ns, out)
+        # while the plant steps (lockstep) or the next state is on its way: the next step's
+        # measurement-free part (the computed-torque model terms), off the state-to-command path
+        self.controller.prepare()
 
     def _watchdog(self) -> None:
         now = time.monotonic()

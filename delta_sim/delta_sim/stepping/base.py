@@ -103,6 +103,10 @@ class InLoopController(Protocol):
         the reading was taken (the loop acts for that instant where its controller can predict).
         Raises DeltaError if it refuses the reading."""
 
+    def prepare(self) -> None:
+        """Compute what the next step needs before its reading arrives (after a command went out:
+        it leaves the reading-to-command path; the commands are the same without it)."""
+
     def prepare_setpoint(self, t_ns: int, offsets_ns: NDArray[np.int64], q: FloatArray, qd: FloatArray,
                          qdd: FloatArray) -> list[tuple[int, object]]:
         """The samples of one set-point message (pure)."""

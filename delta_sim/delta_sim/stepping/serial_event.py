@@ -141,6 +141,8 @@ class SerialEventStepper:
                 self.holding = True  # refused (or not sent): the bridge holds where the joints are
                 self.bridge.hold(np.array(sample.position_rad))
             self._queue.append((stamp_ns, sample, cmd, reason, error))
+            if cmd is not None:  # the command is out: what the next reading's step can do before it comes
+                self.loop.prepare()
 
     # ----- executor -------------------------------------------------------------------------------
     def collect(self, now_s: float, stamp_now_ns: int) -> Outcome:
