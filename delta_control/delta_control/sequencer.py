@@ -125,8 +125,8 @@ class MotionSettings:
         pick_cycles: there-and-back cycles.
         speed_fraction: automatic goal timing aims at this fraction of the speed limit.
         min_move_s: shortest automatic move, s.
-        max_move_s: longest move, given or automatic, s (planning costs ~0.1 s of CPU per second
-            of motion at 1 kHz with the torque check; a duration of
+        max_move_s: longest move, given or automatic, s (planning costs ~0.02 s of CPU per second
+            of motion at 1 kHz with the torque check, the circle's 6.4 s ~0.12 s; a duration of
             1e9 s would plan for ever).
         max_queue: most motions waiting at once.
         fastest_torque_margin: fraction of the torque limit a ``"fastest"`` motion may plan with.

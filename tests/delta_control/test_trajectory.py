@@ -10,6 +10,7 @@ from delta_control.trajectory import (
     CubicJointTrajectory,
     CubicSplineJointTrajectory,
     CubicTimeScaling,
+    FeasibilityReport,
     LinearMove,
     PickPlaceCycle,
     QuinticJointTrajectory,
@@ -208,3 +209,126 @@ def test_check_trajectory_torque_limit_uses_dynamics(thesis_robot: Robot) -> Non
     s = sample_trajectory(traj, kin, np.linspace(0, 0.5, 501))
     with pytest.raises(LimitError, match=r"torque limit.*shoulder_3.*48 N m.*by 43"):
         check_trajectory(s, thesis_robot, kin, Scaled())
+
+
+# ----- the torque check on coarse samples (feasibility.peak_torque) --------------------------------------------
+# The default check computes M and h every ~5 ms and the inverse dynamics only where the peak may be; it must
+# give what the inverse dynamics of every sample (torque_stride=1) gives: the same verdict, the same worst sample
+# and joint in the refusal, the same peak to 1e-12 relative (the peak is the same sample's inverse dynamics, so
+# in fact bit for bit).
+
+class _CountingDynamics:
+    """The real DeltaDynamics, counting the rows its inverse dynamics and mass_and_bias are run on."""
+
+    def __init__(self, robot: Robot) -> None:
+        from delta_sim.dynamics import DeltaDynamics
+
+        self.dynamics = DeltaDynamics(robot)
+        self.inverse_rows = 0
+        self.mass_and_bias_calls = 0
+
+    def inverse(self, theta, theta_dot, theta_ddot):
+        self.inverse_rows += int(np.asarray(theta).size // 3)
+        return self.dynamics.inverse(theta, theta_dot, theta_ddot)
+
+    def mass_and_bias(self, theta, theta_dot):
+        self.mass_and_bias_calls += 1
+        return self.dynamics.mass_and_bias(theta, theta_dot)
+
+
+def _torque_check_cases(robot: Robot, kin: DeltaKinematics, dyn) -> list:
+    """(name, trajectory, period) of every packaged kind, seeded, within the speed and acceleration limits."""
+    from delta_control.trajectory.time_optimal import TimeOptimalSettings, time_optimal
+
+    rng = np.random.default_rng(20261215)
+    lim = robot.limits
+    home = kin.forward(np.full(3, 0.5))
+    reach = 0.06 if lim.torque_limit_nm > 4.0 else 0.03  # the compact robot's workspace is smaller
+    cases: list = []
+    for i in range(3):
+        d = rng.uniform(-reach, reach, 3)
+        cases.append((f"line-{i}", LinearMove(home, home + d, float(rng.uniform(0.3, 0.6))), 1e-3))
+    cases.append(("circle", CircleTrajectory(home, radius_m=reach, frequency_hz=0.8, cycles=1.0, ramp_s=0.3),
+                  1e-3))
+    pick = PickPlaceCycle(home, height_m=0.02, distance_m=2.0 * reach, lift_s=0.15, move_s=0.4, blend_s=0.08,
+                          dwell_s=0.05)
+    cases.append(("pick-place", pick, 1e-3))
+    cases.append(("pick-place fastest", time_optimal(pick, robot, kin, dyn), 1e-3))
+    cases.append(("pick-place fastest unsmoothed (bang-bang)",
+                  time_optimal(pick, robot, kin, dyn, TimeOptimalSettings(smoothing_s=0.0)), 1e-3))
+    for i in range(3):
+        q0 = np.full(3, 0.5) + rng.uniform(-0.1, 0.1, 3)
+        q1 = q0 + rng.uniform(-0.3, 0.3, 3)
+        v_max = float(rng.uniform(0.2, 0.5)) * lim.joint_speed_max_rad_s
+        a_max = float(rng.uniform(0.5, 1.0)) * lim.joint_acceleration_max_rad_s2
+        trap = TrapezoidalJointTrajectory(q0, q1, velocity_max=v_max, acceleration_max=a_max)
+        cases.append((f"trapezoid-{i}", trap, float(rng.choice([1e-3, 1.0 / 1500.0, 5e-4]))))
+    # accelerating for less than the 5 ms between the coarse samples: its torque pulse falls between them
+    cases.append(("trapezoid, short acceleration", TrapezoidalJointTrajectory(
+        np.full(3, 0.5), np.full(3, 0.5) + [0.15, -0.1, 0.05], velocity_max=0.003 * lim.joint_acceleration_max_rad_s2,
+        acceleration_max=lim.joint_acceleration_max_rad_s2), 1e-3))
+    pts = np.full((4, 3), 0.5) + rng.uniform(-0.1, 0.1, (4, 3))
+    cases.append(("spline, acceleration jumps at the vias",
+                  CubicSplineJointTrajectory(pts, [0.0, 0.3, 0.7, 1.0], velocities="heuristic"), 1e-3))
+    cases.append(("quintic joint", QuinticJointTrajectory(pts[0], pts[1], 0.4), 2e-3))
+    return cases
+
+
+def _with_torque_limit(robot: Robot, limit: float) -> Robot:
+    from dataclasses import replace
+
+    return replace(robot, limits=replace(robot.limits, torque_limit_nm=limit))
+
+
+def _verdict(samples, robot: Robot, kin: DeltaKinematics, dyn, **kw) -> object:
+    """The report, or the refusal's message."""
+    try:
+        return check_trajectory(samples, robot, kin, dyn, **kw)
+    except LimitError as exc:
+        return str(exc)
+
+
+def test_torque_check_on_coarse_samples_judges_as_every_sample(robot: Robot) -> None:
+    from delta_control.trajectory.feasibility import peak_torque, torque_stride_for
+
+    kin = DeltaKinematics.from_robot(robot)
+    dyn = _CountingDynamics(robot)
+    refused = rows = cost = 0
+    cases = _torque_check_cases(robot, kin, dyn.dynamics)
+    for name, traj, dt in cases:
+        samples = sample_trajectory(traj, kin, np.arange(round(traj.duration / dt) + 1) * dt)
+        stride = torque_stride_for(samples)
+        assert abs(stride * dt - 0.005) <= 0.5 * dt + 1e-12, name  # ~5 ms apart
+        k_full = peak_torque(dyn.dynamics, samples, 1)
+        dyn.inverse_rows = dyn.mass_and_bias_calls = 0
+        assert peak_torque(dyn, samples, stride) == k_full, name  # (peak, sample, joint), bit for bit
+        # what it costs: M and h on every stride-th sample, the inverse dynamics on those that may hold the peak
+        # (a few near a smooth peak; more where the torque is flat at its peak: a trapezoid's acceleration,
+        # TOPP-RA's unsmoothed profile along its torque bound)
+        assert dyn.mass_and_bias_calls <= len(samples) // stride + 4, name
+        rows += len(samples)
+        cost += dyn.mass_and_bias_calls + dyn.inverse_rows
+        # the robot's own limit, the limit just above the peak (accepted), just below it by 1e-6 of it and
+        # well below it (refused): the same report, or the same refusal (limit, joint, time, sample, excess)
+        peak = k_full[0]
+        for limit in (robot.limits.torque_limit_nm, peak * (1 + 1e-6), peak * (1 - 1e-6), 0.8 * peak):
+            judged = _with_torque_limit(robot, limit)
+            full = _verdict(samples, judged, kin, dyn.dynamics, torque_stride=1)
+            assert _verdict(samples, judged, kin, dyn.dynamics) == full, (name, limit)
+            if limit < peak:
+                assert isinstance(full, str) and full.startswith("torque limit") and f"(sample {k_full[1]})" in full
+                refused += 1
+            else:
+                assert isinstance(full, FeasibilityReport) and full.peak_torque_nm == peak, (name, limit)
+    assert refused >= 2 * len(cases)
+    assert cost < 0.3 * rows, (cost, rows)
+
+
+def test_torque_stride_refuses_nonsense(thesis_robot: Robot) -> None:
+    from delta_sim.dynamics import DeltaDynamics
+
+    kin = DeltaKinematics.from_robot(thesis_robot)
+    s = sample_trajectory(CubicJointTrajectory([0.3, 0.3, 0.3], [0.3, 0.3, 0.5], 0.5), kin, np.linspace(0, 0.5, 51))
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(InputError, match=rf"torque_stride must be an integer >= 1.*got {bad!r}"):
+            check_trajectory(s, thesis_robot, kin, DeltaDynamics(thesis_robot), torque_stride=bad)  # type: ignore[arg-type]
