@@ -1,9 +1,13 @@
 """The motion commands' logic without a running suite: when the client stops waiting (injected
 times), which crashed nodes ``delta sim --respawn`` restarts, and the refusals the CLI makes
-before it sends anything (no DDS involved)."""
+before it sends anything (no DDS involved); and the client over DDS with a publisher process: it
+takes every tool sample of a fast stream and its service calls are answered."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import time
 import warnings
 
 import pytest
@@ -85,3 +89,86 @@ def test_cli_refuses_before_sending(capsys: pytest.CaptureFixture[str], args: li
         assert main(args) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"delta {args[0]}: error: ") and message in err, err
+
+
+# Publishes N tool positions (stamps k ms, x = k) on /delta/ee_position and as many set-points on
+# /delta/cartesian_setpoint, with the suite's QoS, at RATE Hz once the client listens; serves a
+# Trigger all along; prints "sent" and stays (serving) until stdin closes.
+TOOL_STREAM = r"""
+import sys, time, rclpy
+from rclpy.executors import SingleThreadedExecutor
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from delta_description.ros import interfaces as ifc
+from delta_description.ros.convert import cartesian_setpoint_msg
+n, rate = int(sys.argv[1]), float(sys.argv[2])
+rclpy.init(); node = rclpy.create_node("tool_stream")
+pub = node.create_publisher(PointStamped, ifc.EE_POSITION, ifc.CONTROL_QOS)
+pub_desired = node.create_publisher(MultiDOFJointTrajectory, ifc.CARTESIAN_SETPOINT, ifc.CONTROL_QOS)
+def ping(req, resp):
+    resp.success, resp.message = True, "pong"
+    return resp
+node.create_service(Trigger, "/tool_stream/ping", ping)
+ex = SingleThreadedExecutor(); ex.add_node(node)
+end = time.monotonic() + 30
+while (pub.get_subscription_count() < 1 or pub_desired.get_subscription_count() < 1) and time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.02)
+t0 = time.monotonic()
+while time.monotonic() < t0 + 0.3:
+    ex.spin_once(timeout_sec=0.02)
+m = PointStamped()
+t0 = time.monotonic()
+for k in range(n):
+    m.header.stamp.sec, m.header.stamp.nanosec = k // 1000, (k % 1000) * 1000000
+    m.point.x = float(k)
+    pub.publish(m)
+    pub_desired.publish(cartesian_setpoint_msg(k * 1000000, 1000000, np.array([float(k), 0.0, -0.7]), np.zeros(3),
+                                               np.zeros(3)))
+    pause = t0 + (k + 1) / rate - time.monotonic()
+    if pause > 0:
+        ex.spin_once(timeout_sec=pause)  # (serves the Trigger too)
+print("sent", flush=True)
+import threading
+threading.Thread(target=ex.spin, daemon=True).start()
+sys.stdin.read()
+"""
+
+
+def test_client_takes_every_tool_sample_of_a_fast_stream(ros_env: dict[str, str]) -> None:
+    """2,000 tool positions and set-points at 5 kHz from another process (lockstep sends 1-2 kHz of
+    each; 5 kHz leaves headroom and is more than the client's former spin, rclpy.spin_once, one
+    callback per turn, kept up with: 1,519 of the 2,000 here on an idle machine, more lost under
+    load, as a fast circle's 3,657 of ~6,600). The subscriptions keep 1,000 (CONTROL_QOS): a client
+    that falls further behind loses samples. The client keeps every one (it spins on a
+    LeanSpinner), and a service call it makes meanwhile is answered (by the executor pass every
+    20 ms)."""
+    from std_srvs.srv import Trigger
+
+    from delta_bringup_scripts.commands._motion import MotionClient
+
+    n, rate = 2000, 5000
+    client = MotionClient(connect_timeout_s=10.0)
+    stream = subprocess.Popen([sys.executable, "-c", TOOL_STREAM, str(n), str(rate)], env=ros_env,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        ping = client.node.create_client(Trigger, "/tool_stream/ping")
+        end = time.monotonic() + 30.0
+        while not ping.service_is_ready() and time.monotonic() < end:
+            client.spin_once(0.05)
+        while not client.watch.ee and time.monotonic() < end:
+            client.spin_once(0.05)
+        future = ping.call_async(Trigger.Request())  # while the stream runs
+        while ((len(client.watch.ee) < n or len(client.watch.desired) < n or not future.done())
+               and time.monotonic() < end):
+            client.spin_once(0.05)
+        assert future.done() and future.result().message == "pong"
+        assert len(client.watch.ee) == n, f"{len(client.watch.ee)} of {n} tool samples"
+        assert len(client.watch.desired) == n, f"{len(client.watch.desired)} of {n} set-points"
+        assert sorted(client.watch.ee) == [k * 1_000_000 for k in range(n)]
+        assert all(p[0] == k for k, p in enumerate(client.watch.ee[t] for t in sorted(client.watch.ee)))
+    finally:
+        stream.communicate("", timeout=30)
+        client.close()
+    assert stream.returncode == 0

@@ -133,12 +133,63 @@ class Arrival:
     stopped: str | None = None
 
 
+class LeanSpin:
+    """Spin an executor's nodes in the calling thread on a
+    :class:`~delta_description.ros.spinner.LeanSpinner`: each wake-up takes every message that is
+    ready (the tool position comes every tick, 1-2 kHz with a fast lockstep loop: more than an
+    executor's one callback per turn takes, so samples were dropped), and an executor pass every
+    ``housekeeping_period_s`` (20 ms) serves what the executor keeps (service calls and their
+    answers, futures, parameter services). The spinner is made anew when the executor's nodes
+    change (a node added or removed), with an executor pass at once. ``signals.check()`` after every
+    wake-up raises :class:`~delta_bringup_scripts.supervisor.Shutdown` once SIGINT / SIGTERM came.
+
+    Args:
+        executor: holds the nodes (and runs their services, clients and tasks).
+        signals: a :class:`~delta_bringup_scripts.supervisor.DeferredSignals`.
+    """
+
+    def __init__(self, executor: Any, signals: Any) -> None:
+        self.executor, self.signals = executor, signals
+        self.spinner: Any = None
+        self._nodes: frozenset[int] = frozenset()
+        self.next_pass = 0.0
+
+    def once(self, timeout_s: float) -> None:
+        """One wake-up: an executor pass if one is due, then wait up to ``timeout_s`` (less if the
+        next pass comes sooner) and handle every message, timer and guard condition that is ready."""
+        from delta_description.ros.spinner import LeanSpinner
+
+        nodes = list(self.executor.get_nodes())
+        key = frozenset(id(n) for n in nodes)
+        if self.spinner is None or key != self._nodes:
+            self.spinner, self._nodes, self.next_pass = LeanSpinner(self.executor, nodes), key, 0.0
+            self.spinner.refresh()
+        now = time.monotonic()
+        if now >= self.next_pass:
+            self.spinner.housekeeping()
+            self.spinner.refresh()
+            self.next_pass = now + self.spinner.housekeeping_period_s
+        self.spinner.wait(max(0.0, min(self.next_pass, now + timeout_s) - now))
+        self.signals.check()
+
+    def __call__(self, seconds: float) -> None:
+        """Wake-ups for ``seconds`` of wall time (at least one)."""
+        end = time.monotonic() + seconds
+        while True:
+            self.once(max(0.0, end - time.monotonic()))
+            if time.monotonic() >= end:
+                return
+
+
 class MotionClient:
-    """A short-lived node that sends one request and watches its outcome."""
+    """A short-lived node that sends one request and watches its outcome. It spins on
+    :class:`LeanSpin` (every tool sample of a fast stream); other nodes of the same process (the
+    conveyor) join it with :meth:`add_node`."""
 
     def __init__(self, connect_timeout_s: float = 10.0) -> None:
         import rclpy
         from geometry_msgs.msg import Point, PointStamped
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import String
         from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -155,6 +206,9 @@ class MotionClient:
         self.signals = DeferredSignals().install()
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(f"delta_cli_{int(time.time() * 1000) % 10**8}")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.spin = LeanSpin(self.executor, self.signals)
         self.watch = Watch()
         #: index in ``watch.statuses`` after the last verdict (:meth:`send`): what came since is news
         self.after_verdict = 0
@@ -189,20 +243,27 @@ class MotionClient:
 
     def close(self) -> None:
         try:
+            self.executor.shutdown(timeout_sec=0.0)
             self.node.destroy_node()
             self.rclpy.try_shutdown()
         finally:
             self.signals.restore()
 
+    def add_node(self, node: Any) -> None:
+        """Spin ``node`` with the client's (in this thread, from the next wake-up on)."""
+        self.executor.add_node(node)
+
+    def remove_node(self, node: Any) -> None:
+        self.executor.remove_node(node)
+
     def spin_once(self, timeout_s: float) -> None:
-        """One spin of the client node; raises Shutdown (after it) if SIGINT / SIGTERM came."""
-        self.rclpy.spin_once(self.node, timeout_sec=timeout_s)
-        self.signals.check()
+        """One wake-up of the client's nodes (:meth:`LeanSpin.once`: every message that is ready,
+        waiting up to ``timeout_s`` for one); raises Shutdown (after it) if SIGINT / SIGTERM came."""
+        self.spin.once(timeout_s)
 
     def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.spin_once(min(0.05, max(0.0, end - time.monotonic())))
+        """Wake-ups for ``seconds`` of wall time."""
+        self.spin(seconds)
 
     def wait_for_subscriber(self, pub: Any, timeout_s: float) -> None:
         """Wait until the trajectory node itself subscribes ``pub``'s topic (a recorder also

@@ -55,33 +55,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="give up if no trajectory node is found within S seconds (default 10)")
 
 
-class _Spin:
-    """Take every message as it comes: the executor's nodes on a lean spin loop
-    (:class:`~delta_description.ros.spinner.LeanSpinner`, every ready message per wake-up, made anew
-    when the nodes change). The tool position arrives every tick -- ~2,000 a second with lockstep at
-    ~2x real time -- more than an executor's one callback per turn takes."""
-
-    def __init__(self, client: Any, executor: Any) -> None:
-        self.client, self.executor = client, executor
-        self.spinner: Any = None
-        self.nodes: list[Any] = []
-        self.next_pass = 0.0
-
-    def __call__(self, seconds: float) -> None:
-        from delta_description.ros.spinner import LeanSpinner
-
-        nodes = list(self.executor.get_nodes())
-        if self.spinner is None or nodes != self.nodes:
-            self.spinner, self.nodes, self.next_pass = LeanSpinner(self.executor, nodes), nodes, 0.0
-            self.spinner.refresh()
-        end = time.monotonic() + seconds
-        while True:
-            self.next_pass = self.spinner.spin_once(time.monotonic(), min(self.next_pass, end))
-            self.client.signals.check()
-            if time.monotonic() >= end:
-                return
-
-
 def run(args: argparse.Namespace) -> int:
     from delta_bringup_scripts.commands._motion import EXIT_REJECTED, EXIT_TIMEOUT, MotionClient
     from delta_control.conveyor import Belt, seeded_items
@@ -96,18 +69,16 @@ def run(args: argparse.Namespace) -> int:
     velocity = belt.velocity(robot)  # refuses NaN / inf / negative / too fast, with the limit
     items = seeded_items(belt, args.items, args.item_period, args.seed, jitter_s=args.item_jitter)
 
-    import rclpy
-
     from delta_control.nodes.conveyor_node import ConveyorNode
 
     client = MotionClient(args.connect_timeout)
     conveyor = ConveyorNode(velocity, items, lockstep=True)  # lockstep: /clock exists (checked below)
-    executor = rclpy.executors.SingleThreadedExecutor()
-    spin = _Spin(client, executor)
+    # the conveyor spins with the client, on its lean loop: the tool position arrives every tick --
+    # ~2,000 a second with lockstep at ~2x real time -- and every sample is taken (MotionClient)
+    spin = client.spin_for
     try:
         client.wait_for_subscriber(conveyor.pub_items, args.connect_timeout)
-        executor.add_node(client.node)
-        executor.add_node(conveyor)
+        client.add_node(conveyor)
         # lockstep: the plant publishes /clock (every 10 steps while the loop runs); wait for its first
         # message as long as a publisher of it is in the graph (a busy machine may take seconds to match)
         from delta_description.ros import interfaces as ifc
@@ -120,10 +91,10 @@ def run(args: argparse.Namespace) -> int:
             spin(0.05)
         lockstep = conveyor.clock_ns >= 0
         if not lockstep:
-            executor.remove_node(conveyor)
+            client.remove_node(conveyor)
             conveyor.destroy_node()
             conveyor = ConveyorNode(velocity, items, lockstep=False)
-            executor.add_node(conveyor)
+            client.add_node(conveyor)
             spin(0.5)
         seen = len(client.watch.statuses)
         conveyor.publish_belt()
@@ -170,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         _report(client, conveyor, picks, missed, velocity, lockstep)
         return 0
     finally:
-        executor.shutdown(timeout_sec=0.0)
+        client.remove_node(conveyor)
         conveyor.destroy_node()
         client.close()
 
