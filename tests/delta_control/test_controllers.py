@@ -142,7 +142,8 @@ def test_ctc_beyond_the_prediction_tolerance_evaluates_at_the_estimate(thesis_ro
     theta, omega, d_hat = ctc.last_state
     v = ctc.kd * (0.0 - omega) + ctc.kp * (th - theta) - d_hat
     m, h = model.mass_and_bias(theta, omega)
-    np.testing.assert_allclose(cmd.value, np.clip(m @ v + h, -ctc.output_limit, ctc.output_limit), rtol=1e-12, atol=1e-15)
+    lim = ctc.output_limit
+    np.testing.assert_allclose(cmd.value, np.clip(m @ v + h, -lim, lim), rtol=1e-12, atol=1e-15)
     # the closed loop with a kick: the same commands with or without prepare() too
     a, c1 = _ctc_closed_loop(thesis_robot, True, kick_at=200)
     b, _ = _ctc_closed_loop(thesis_robot, False, kick_at=200)

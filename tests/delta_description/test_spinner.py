@@ -82,3 +82,66 @@ def test_messages_timers_and_services_all_run_and_nothing_twice(context: Context
 def test_bad_housekeeping_period_is_refused(context: Context) -> None:
     with pytest.raises(InputError, match=r"housekeeping_period_s must be in \(0, 1\] s, got 0"):
         LeanSpinner(SingleThreadedExecutor(context=context), [], housekeeping_period_s=0.0)
+
+
+def _echo_chain(context: Context, poll_s: float, hops: int) -> tuple[LeanSpinner, list[int], list[float]]:
+    """Two nodes in one spinner bounce a counter ping -> pong -> ping ... ``hops`` times (each callback
+    publishes the answer, as the lockstep plant and controller do); a 10 ms timer runs meanwhile."""
+    got: list[int] = []
+    ticks: list[float] = []
+    a = Node("chain_a", context=context, start_parameter_services=False)
+    b = Node("chain_b", context=context, start_parameter_services=False)
+    b.spin_poll_s = poll_s  # type: ignore[attr-defined]  # what the plant and controller nodes set
+    pub_ab = a.create_publisher(Int32, "/chain_ab", QOS)
+    pub_ba = b.create_publisher(Int32, "/chain_ba", QOS)
+
+    def on_ab(msg: Int32) -> None:
+        got.append(msg.data)
+        if msg.data < hops:
+            pub_ba.publish(Int32(data=msg.data + 1))
+
+    def on_ba(msg: Int32) -> None:
+        got.append(msg.data)
+        if msg.data < hops:
+            pub_ab.publish(Int32(data=msg.data + 1))
+
+    b.create_subscription(Int32, "/chain_ab", on_ab, QOS)
+    a.create_subscription(Int32, "/chain_ba", on_ba, QOS)
+    a.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+    spinner = LeanSpinner(SingleThreadedExecutor(context=context), [a, b])
+    spinner.refresh()
+    end = time.monotonic() + 10.0
+    nxt = 0.0
+    while (pub_ab.get_subscription_count() < 1 or pub_ba.get_subscription_count() < 1) and time.monotonic() < end:
+        nxt = spinner.spin_once(time.monotonic(), nxt)
+    pub_ab.publish(Int32(data=0))
+    while len(got) < hops + 1 and time.monotonic() < end:
+        nxt = spinner.spin_once(time.monotonic(), nxt)
+    t_chain = time.monotonic()
+    while time.monotonic() < t_chain + 0.05:  # let the timer run once more
+        nxt = spinner.spin_once(time.monotonic(), nxt)
+    return spinner, got, ticks
+
+
+def test_polling_takes_the_answer_without_blocking_and_keeps_timers(context: Context) -> None:
+    """With ``poll_s`` the answer published by a callback is found by polling (no blocking wait in
+    between): in this chain every message after the first is an answer that lands within the poll.
+    Every message is handled once, in order, and the timer keeps running while the chain does (each
+    turn ends after one polled message, so the next turn's wait serves the timers)."""
+    hops = 400
+    spinner, got, ticks = _echo_chain(context, 0.002, hops)
+    assert spinner.poll_s == 0.002  # the largest spin_poll_s of the nodes
+    assert got == list(range(hops + 1))
+    assert spinner.polled >= 0.9 * hops, spinner.polled  # (a turn that starts with a timer takes one by wait)
+    assert len(ticks) >= 3
+
+
+def test_without_polling_nothing_is_polled(context: Context) -> None:
+    spinner, got, _ = _echo_chain(context, 0.0, 50)
+    assert spinner.poll_s == 0.0 and spinner.polled == 0
+    assert got == list(range(51))
+
+
+def test_bad_poll_period_is_refused(context: Context) -> None:
+    with pytest.raises(InputError, match=r"poll_s must be in \[0, 0.01\] s, got 0.5"):
+        LeanSpinner(SingleThreadedExecutor(context=context), [], poll_s=0.5)

@@ -14,4 +14,5 @@ controller_node:
     gains_file: ""
     setpoint_timeout_s: 1.0
     state_timeout_s: 1.0
+    spin_poll_s: 0.001
     realtime_priority: 0

@@ -25,6 +25,16 @@ overhead, not the computation, set the pace.
   and asking which are ready cost ~20 us of CPU per wake-up (measured), i.e. ~45 us per lockstep
   tick for the plant and the controller, against a few ms now and then for a service call.
 
+**Polling after a message** (``poll_s`` > 0, the lockstep plant and controller): the answer to what a
+callback just published comes back within a fraction of a millisecond, so after a wake-up that handled a
+message the spinner looks for the next one itself (taking from each subscription, ``sched_yield`` between
+rounds, so any other runnable thread gets the core), and goes on while messages keep coming within
+``poll_s`` of each other, until a timer is due or the executor's pass; then it blocks again. A
+blocked wait is woken by Fast DDS's receive thread through a condition variable: a second thread
+wake-up per message, ~25 us per hop here, that polling skips (a round trip between two processes:
+124 -> 77 us p50, ``docs/benchmarks.md``). It costs CPU only while an answer is due; timers, guard
+conditions and the executor pass are served by the next turn's wait, as without it.
+
 One thread does all of it, so there is no second thread contending for the interpreter lock (a
 hot loop in a thread of its own next to the executor's was measured slower under load).
 Callback groups of these entities are not honoured (one thread runs one callback at a time, so a
@@ -33,6 +43,7 @@ mutually exclusive group holds anyway; reentrant groups lose nothing in one thre
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -52,6 +63,8 @@ HOUSEKEEPING_PERIOD_S = 0.02
 MAX_HOUSEKEEPING_CALLBACKS = 50
 #: At most this many messages taken from one subscription per wake-up (then the others get a turn).
 MAX_TAKE_PER_SUBSCRIPTION = 100
+#: Longest allowed poll after a message, s (a poll is for an answer due within a tick or two).
+MAX_POLL_S = 0.01
 
 
 class LeanCallbackGroup(CallbackGroup):
@@ -75,12 +88,20 @@ class LeanSpinner:
         nodes: the nodes to spin (one process may spin several: composition).
         housekeeping_period_s: wall time between executor passes when nothing asks for one, s
             (0 < period <= 1).
+        poll_s: after a wake-up that handled a message, poll for the next one this long before
+            blocking, s (0 <= poll_s <= 0.01; see the module docstring). Default: the largest
+            ``spin_poll_s`` attribute of the nodes (0 when none has one).
     """
 
     def __init__(self, executor: Executor, nodes: Sequence[Node],
-                 housekeeping_period_s: float = HOUSEKEEPING_PERIOD_S) -> None:
+                 housekeeping_period_s: float = HOUSEKEEPING_PERIOD_S, poll_s: float | None = None) -> None:
         if not 0.0 < housekeeping_period_s <= 1.0:
             raise InputError(f"housekeeping_period_s must be in (0, 1] s, got {housekeeping_period_s!r}")
+        if poll_s is None:
+            poll_s = max((float(getattr(n, "spin_poll_s", 0.0)) for n in nodes), default=0.0)
+        if not 0.0 <= poll_s <= MAX_POLL_S:
+            raise InputError(f"poll_s must be in [0, {MAX_POLL_S}] s, got {poll_s!r}")
+        self.poll_s = float(poll_s)
         self.executor = executor
         self.nodes = list(nodes)
         self.housekeeping_period_s = float(housekeeping_period_s)
@@ -93,10 +114,12 @@ class LeanSpinner:
         self._key: tuple[int, ...] = ()
         self._wait_set: Any = None
         self._context = executor.context
-        #: Counters (for benchmarks): messages taken, wake-ups with work, executor passes.
+        #: Counters (for benchmarks): messages taken, wake-ups with work, executor passes, messages
+        #: found by polling.
         self.taken = 0
         self.wakeups = 0
         self.housekeeping_passes = 0
+        self.polled = 0
 
     # ----- entities --------------------------------------------------------------------------
     def refresh(self) -> None:
@@ -136,10 +159,11 @@ class LeanSpinner:
         ws.wait(max(0, int(timeout_s * 1e9)))
         worked = False
         ready = ws.get_ready_entities("subscription") if self._subs else ()
+        took = False
         if ready:
             for s in self._subs:
                 if s.handle.pointer in ready:
-                    self._take(s)
+                    took = self._take(s) or took
                     worked = True
         ready = ws.get_ready_entities("timer") if self._timers else ()
         if ready:
@@ -157,20 +181,51 @@ class LeanSpinner:
                     worked = True
         if worked:
             self.wakeups += 1
+        if took and self.poll_s > 0.0:
+            self._poll(time.monotonic() + timeout_s)
 
-    def _take(self, s: Subscription) -> None:
+    def _poll(self, deadline_s: float) -> None:
+        """Take from the subscriptions while messages keep coming within ``poll_s`` of each other;
+        stop at ``deadline_s`` (monotonic: the turn's end, the next executor pass) or when a timer is
+        due, so the next turn's wait serves the timers and the executor."""
+        subs, timers, poll_s = self._subs, self._timers, self.poll_s
+        idle_end = time.monotonic() + poll_s
+        while True:
+            before = self.taken
+            try:
+                for s in subs:
+                    self._take(s)
+            except InvalidHandle:  # a callback destroyed an entity: the next wait refreshes
+                return
+            now = time.monotonic()
+            if self.taken > before:
+                self.polled += self.taken - before
+                if now >= deadline_s or any(t.is_ready() for t in timers):
+                    return
+                idle_end = now + poll_s
+            elif now >= idle_end:
+                return
+            else:
+                os.sched_yield()
+
+    def _take(self, s: Subscription) -> bool:
+        """Empty ``s`` (at most MAX_TAKE_PER_SUBSCRIPTION messages), calling its callback; True if
+        it had a message."""
         with_info = s._callback_type is Subscription.CallbackType.WithMessageInfo
         handle, cls, raw, callback = s.handle, s.msg_type, s.raw, s.callback
+        took = False
         for _ in range(MAX_TAKE_PER_SUBSCRIPTION):
             with handle:
                 got = handle.take_message(cls, raw)
             if got is None:
-                return
+                return took
+            took = True
             self.taken += 1
             if with_info:
                 callback(got[0], got[1])
             else:
                 callback(got[0])
+        return took
 
     def housekeeping(self) -> int:
         """One executor pass: run every callback of the executor that is ready now (services,

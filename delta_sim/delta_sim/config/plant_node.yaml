@@ -19,6 +19,7 @@ plant_node:
     command_timeout_s: 1.0
     clock_every_steps: 10
     resend_period_s: 0.1
+    spin_poll_s: 0.001
     hold_stiffness_nm_per_rad: 200.0
     hold_damping_nm_s_per_rad: 8.0
     max_steps: 0

@@ -59,6 +59,10 @@ class PlantNodeConfig:
                                      "at a tenth of the control rate is off the critical path", min=1, max=10000)
     resend_period_s: float = setting(0.1, "lockstep: wall time between re-sends of the state while waiting, s",
                                      unit="s", min=0.001, max=10.0)
+    spin_poll_s: float = setting(0.001, "lockstep: after a message, poll this long for the next one (the "
+                                 "controller's answer) before sleeping, s; skips a thread wake-up per message on the "
+                                 "critical path at the cost of CPU while an answer is due; 0 = sleep at once",
+                                 unit="s", min=0.0, max=0.01)
     hold_stiffness_nm_per_rad: float = setting(200.0, "hold law stiffness, N m/rad", unit="N m/rad", min=0.0,
                                                max=1e5)
     hold_damping_nm_s_per_rad: float = setting(8.0, "hold law damping, N m s/rad", unit="N m s/rad", min=0.0,

@@ -130,6 +130,8 @@ class PlantNode(LifecycleNode):
         self._wake: Any = None  # a guard condition, for the serial backend only (EventsExecutor has none)
         p = self.values
         self.lockstep_mode = p["time_mode"] == "lockstep"
+        #: read by the LeanSpinner that spins this node (lockstep: the command is due within a tick)
+        self.spin_poll_s = p["spin_poll_s"] if self.lockstep_mode else 0.0
         actuation = p["actuation"]
         self.command_topic = ifc.command_topic(actuation)
         self.pub_state = self.create_publisher(JointState, ifc.JOINT_STATES, ifc.CONTROL_QOS)
