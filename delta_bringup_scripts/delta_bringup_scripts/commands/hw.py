@@ -25,10 +25,11 @@ if TYPE_CHECKING:
 HELP = "start the suite on the serial motor drivers (real robot or delta driver-emulator) instead of the plant"
 #: Default control rate with the controller in the bridge's loop, Hz. With readings stamped when the
 #: boards took them and the delay compensated, the loop itself tracks the circle better at 1 kHz
-#: than at 250 Hz on the 2-core VM, but the trajectory node, planning at the control rate on its
-#: executor, then failed to answer `delta circle` within 10 s under load (test_hw_system, twice):
-#: 1 kHz becomes the default once planning leaves the executor (docs/benchmarks.md, "2026-12-15,
-#: session 5: hw").
+#: than at 250 Hz on the 2-core VM (docs/benchmarks.md, "2026-12-15, session 5: hw"), but at 1 kHz
+#: the emulator (~75 % of a core) and the plant node (~95 %, its serial I/O thread ~73 %) fill the
+#: two cores: `delta bench ros --only hw --hw-rate 1000` failed in both trees of session 6 (the
+#: emulated drivers latched an encoder-mismatch fault; the trajectory node did not answer in 10 s).
+#: Real driver boards take the emulator's share off the host.
 IN_LOOP_RATE_HZ = 250.0
 #: ... and with ``--controller-node`` (the loop closed over DDS), Hz.
 CONTROLLER_NODE_RATE_HZ = 250.0
