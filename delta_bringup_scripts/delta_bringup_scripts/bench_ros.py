@@ -173,13 +173,15 @@ def _reports_period(rows: list[tuple[int, dict[str, str]]]) -> str:
     return f"{(rows[-1][0] - rows[0][0]) * 1e-9 / (len(rows) - 1):.2g} s"
 
 
-def _run_suite(cfg: SuiteConfig, env: dict[str, str], probe: _Probe, measure: Callable[[], None]) -> None:
+def _run_suite(cfg: SuiteConfig, env: dict[str, str], probe: _Probe,
+               measure: Callable[[dict[str, int]], None]) -> None:
+    """Start the suite's node processes, wait until connected, ``measure(pids)`` (node name -> pid)."""
     params = suite_parameters(cfg)
     with Supervisor(env) as sup:
         start_processes(sup, write_params_file(params))
         wait_connected(probe.node, pipeline_links("torque", cfg.time_mode == "lockstep"),
                        [s.name for s in SUITE], 90.0, sup)
-        measure()
+        measure({c.name: c.pid for c in sup.children})
 
 
 def _scratch(name: str) -> Path:
@@ -425,10 +427,13 @@ def main(argv: list[str] | None = None) -> int:
             _say(f"delta bench ros: {args.controller}, {args.rate:g} Hz, ROS_DOMAIN_ID {lease.domain_id}, lockstep "
                  f"plant and controller: {sched}")
 
-            def lockstep_measure() -> None:
+            def lockstep_measure(pids: dict[str, int]) -> None:
                 probe.spin(30.0, until=lambda: len(probe.rx["state"]) > 200)  # past start-up
                 probe.clear()
+                cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
+                t0 = time.monotonic()
                 probe.spin(args.seconds)
+                cpu = {n: (cpu_time_s(p) - cpu0[n]) / (time.monotonic() - t0) * 100.0 for n, p in pids.items()}
                 st = probe.rx["state"]
                 if len(st) < 2:
                     _say("  lockstep: no steps measured")
@@ -437,6 +442,7 @@ def main(argv: list[str] | None = None) -> int:
                 wall_s = st[-1][1] - st[0][1]
                 _say(f"  lockstep, holding:  {len(st)} steps in {wall_s:.2f} s wall -> "
                       f"{len(st) / wall_s:.0f} steps/s, real-time factor {sim_s / wall_s:.3f}")
+                _say("    CPU, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
                 _say(f"    joint state -> command: {_pct(_latency(st, probe.rx['cmd']))}")
                 _say(f"    Cartesian set-point -> joint set-point (IK node): "
                       f"{_pct(_latency(probe.rx['cart'], probe.rx['joint']))}")
@@ -448,7 +454,7 @@ def main(argv: list[str] | None = None) -> int:
                            lockstep_measure)
             probe.clear()
 
-            def circle_measure() -> None:
+            def circle_measure(pids: dict[str, int]) -> None:
                 probe.start_plant()
                 probe.spin(600.0, until=lambda: len(probe.rx["state"]) > 3000 or probe.quiet_for(3.0))
                 first: dict[int, float] = {}

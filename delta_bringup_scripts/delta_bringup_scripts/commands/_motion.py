@@ -110,6 +110,10 @@ class LoopProgress:
         return None
 
 
+#: How long a client waits for the first tool position and set-point before it sends, s.
+STREAMS_WAIT_S = 2.0
+
+
 @dataclass
 class Watch:
     """What the client hears from the suite."""
@@ -284,6 +288,15 @@ class MotionClient:
                                  f"({os.environ.get('ROS_DOMAIN_ID', '0')})?")
             self.spin_once(0.05)
         self.spin_for(0.3)  # both ends matched; the latched status arrives before we publish
+        # The tool positions come from the plant node and the set-points from the trajectory node:
+        # each topic matches on its own, not when the trajectory node's subscription did (in one
+        # fresh-clone demo, `delta home`, 0.4 s at ~2x real time, ended with 0 tool samples; a plant
+        # busy polling may answer discovery later). Wait for both streams, briefly: a loop that is
+        # not running sends neither, and the trajectory node then refuses the request with the reason.
+        streams_end = min(end, time.monotonic() + STREAMS_WAIT_S)
+        w = self.watch
+        while (w.last_ee_ns < 0 or w.last_setpoint_s == -math.inf) and time.monotonic() < streams_end:
+            self.spin_once(0.02)
 
     def send(self, pub: Any, msg: Any, timeout_s: float) -> tuple[bool, str]:
         """Publish and wait for the verdict: (accepted, status text).
