@@ -195,18 +195,18 @@ class LeanSpinner:
             try:
                 for s in subs:
                     self._take(s)
+                now = time.monotonic()
+                if self.taken > before:
+                    self.polled += self.taken - before
+                    if now >= deadline_s or any(t.is_ready() for t in timers):
+                        return
+                    idle_end = now + poll_s
+                    continue
             except InvalidHandle:  # a callback destroyed an entity: the next wait refreshes
                 return
-            now = time.monotonic()
-            if self.taken > before:
-                self.polled += self.taken - before
-                if now >= deadline_s or any(t.is_ready() for t in timers):
-                    return
-                idle_end = now + poll_s
-            elif now >= idle_end:
+            if now >= idle_end:
                 return
-            else:
-                os.sched_yield()
+            os.sched_yield()
 
     def _take(self, s: Subscription) -> bool:
         """Empty ``s`` (at most MAX_TAKE_PER_SUBSCRIPTION messages), calling its callback; True if
