@@ -151,6 +151,32 @@ def test_ctc_beyond_the_prediction_tolerance_evaluates_at_the_estimate(thesis_ro
     assert c1.unprepared_steps >= 2
 
 
+def test_ctc_prepare_outside_the_workspace_leaves_the_step_to_refuse(thesis_robot: Robot) -> None:
+    """A measurement 3 rad off (a broken encoder) carries the prediction out of the reachable set:
+    prepare() must not raise (the loops call it outside their error handling, after the command went
+    out); nothing is prepared, and the next step evaluates at its own estimate (or refuses there)."""
+    from delta_description.errors import DeltaError
+
+    model = ControllerModel(thesis_robot)
+    ctc = ComputedTorqueController(model, 1e-3)
+    th = np.array([0.4, 0.45, 0.5])
+    hold = ReferenceSample.hold(th)
+    ctc.step(0.0, _Meas(th), hold)
+    ctc.prepare()
+    ctc.step(0.001, _Meas(th + 3.0), hold)
+    with pytest.raises(DeltaError):  # the prediction itself is unreachable (what prepare() meets)
+        model.rigid_mass_and_bias(*ctc.observer.predict(ctc.dt))
+    ctc.prepare()
+    assert ctc._prepared is None
+    before = ctc.unprepared_steps
+    try:
+        ctc.step(0.002, _Meas(th + 3.0), hold)
+    except DeltaError:
+        pass  # refused at the estimate: what the nodes catch and count
+    else:
+        assert ctc.unprepared_steps == before + 1
+
+
 def test_pd_gravity_holds_pose_with_gravity_feedforward(thesis_robot: Robot) -> None:
     model = ControllerModel(thesis_robot)
     pdg = PDGravityController(model, 1e-3)

@@ -43,6 +43,7 @@ from delta_control.controllers.base import Command, CommandKind, Controller, Joi
 from delta_control.controllers.model import ControllerModel
 from delta_control.controllers.observer import ExtendedStateObserver
 from delta_control.reference import ReferenceSample
+from delta_description.errors import DeltaError
 from delta_description.validation import FloatArray, non_negative, per_joint, positive
 
 
@@ -114,7 +115,10 @@ class ComputedTorqueController(Controller):
         if self._prepared is not None or not self.observer.initialized:
             return
         theta, omega = self.observer.predict(self.dt + self.lookahead_s)
-        m, h = self.model.rigid_mass_and_bias(theta, omega)
+        try:
+            m, h = self.model.rigid_mass_and_bias(theta, omega)
+        except DeltaError:  # a prediction outside the workspace: the step evaluates at the estimate
+            return          # (and refuses there, to its caller, if that is outside too)
         self._prepared = (theta, omega, m, h)
 
     def _model_terms(self, theta: FloatArray, omega: FloatArray) -> tuple[FloatArray, FloatArray]:
