@@ -68,6 +68,10 @@ class PlantReport:
         return None
 
 
+#: Advancing ``/clock`` messages the simulated-time rate is measured over (:meth:`LoopMonitor.ticks_per_s`).
+CLOCK_RATE_MARKS = 50
+
+
 class LoopMonitor:
     """Whether the loop runs, from the clock ticks and plant reports the node hears.
 
@@ -94,6 +98,7 @@ class LoopMonitor:
         self.advanced_s: float | None = None  # wall time the clock last advanced
         self.report: PlantReport | None = None
         self._intervals: deque[float] = deque(maxlen=5)
+        self._marks: deque[tuple[int, float]] = deque(maxlen=CLOCK_RATE_MARKS)  # (tick, wall s) as it advanced
 
     # ----- inputs ----------------------------------------------------------------------------
     def clock(self, k: int, now_s: float) -> None:
@@ -102,7 +107,16 @@ class LoopMonitor:
             self.advanced_s = now_s
         if self.k is None or k > self.k:
             self.k = k
+            self._marks.append((k, now_s))
         self.clock_s = now_s
+
+    def ticks_per_s(self) -> float | None:
+        """Ticks per wall second over the last :data:`CLOCK_RATE_MARKS` advancing clock messages
+        (~0.5 s with ``/clock`` every 10 ticks at 1 kHz); ``None`` until two have come."""
+        marks = self._marks
+        if len(marks) < 2 or not (marks[-1][1] > marks[0][1] and marks[-1][0] > marks[0][0]):
+            return None
+        return (marks[-1][0] - marks[0][0]) / (marks[-1][1] - marks[0][1])
 
     def plant_report(self, level: int, message: str, values: Mapping[str, str], now_s: float) -> None:
         """A ``delta: plant`` status arrived on ``/diagnostics``."""

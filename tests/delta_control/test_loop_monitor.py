@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from delta_control.loop_monitor import REPORT_STALE_MIN_S, STALL_S, LoopMonitor
+from delta_control.loop_monitor import CLOCK_RATE_MARKS, REPORT_STALE_MIN_S, STALL_S, LoopMonitor
 from delta_description.errors import ParameterError
 
 DT = 0.001
@@ -121,3 +121,24 @@ def test_realtime_stale_reports_follow_the_plants_period() -> None:
 def test_bad_times_are_refused(bad: float) -> None:
     with pytest.raises(ParameterError, match=r"stall_s must be a positive number of seconds, got"):
         LoopMonitor(lockstep=True, dt_s=DT, stall_s=bad)
+
+
+def test_ticks_per_s_is_the_clock_rate_over_the_recent_advancing_messages() -> None:
+    """/clock every 10 ticks: at 2x real time (10 ticks per 5 ms) the rate is 2000 ticks/s; repeated
+    stamps (a waiting plant re-sends) do not count; after a change of pace the estimate follows
+    within CLOCK_RATE_MARKS messages. Exact arithmetic on the given times (1e-9 relative)."""
+    m = LoopMonitor(True, 1e-3)
+    assert m.ticks_per_s() is None
+    m.clock(0, 100.0)
+    assert m.ticks_per_s() is None  # one message: no rate yet
+    for i in range(1, 30):
+        m.clock(10 * i, 100.0 + 0.005 * i)
+        m.clock(10 * i, 100.0 + 0.005 * i + 0.001)  # a re-send of the same stamp
+    rate = m.ticks_per_s()
+    assert rate is not None and abs(rate - 2000.0) < 2000.0 * 1e-9
+    t = 100.0 + 0.005 * 29
+    for i in range(30, 30 + CLOCK_RATE_MARKS):  # now at half real time: 10 ticks per 20 ms
+        t += 0.020
+        m.clock(10 * i, t)
+    rate = m.ticks_per_s()
+    assert rate is not None and abs(rate - 500.0) < 500.0 * 1e-9

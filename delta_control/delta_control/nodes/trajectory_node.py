@@ -260,7 +260,6 @@ class TrajectoryNode(Node):
         #: how many ticks the set-points went on while a pick was planned (recent maximum, decaying)
         self._pick_plan_ticks = 0.0
         #: recent (tick, wall time) of /clock: how fast simulated time runs (lockstep runs at any rate)
-        self._clock_marks: deque[tuple[int, float]] = deque(maxlen=50)
         self._wake = self.create_guard_condition(self._planned)  # triggered by the planning thread
         self.was_idle = True
         self._status("idle")
@@ -568,17 +567,13 @@ class TrajectoryNode(Node):
     def _ticks_per_s(self) -> float:
         """Ticks per wall second: the control rate in realtime; in lockstep as /clock ran over the last
         ~0.5 s (the control rate until it has), since a plan made in wall time costs that many ticks."""
-        marks = self._clock_marks
-        if self.lockstep and len(marks) >= 2 and marks[-1][1] > marks[0][1] and marks[-1][0] > marks[0][0]:
-            return (marks[-1][0] - marks[0][0]) / (marks[-1][1] - marks[0][1])
-        return 1.0 / self.dt
+        rate = self.monitor.ticks_per_s() if self.lockstep else None
+        return 1.0 / self.dt if rate is None else rate
 
     def _on_clock(self, msg: Clock) -> None:
         k = time_ns(msg.clock) // self.dt_ns
         now = time.monotonic()
         self.monitor.clock(k, now)
-        if not self._clock_marks or k > self._clock_marks[-1][0]:
-            self._clock_marks.append((k, now))
         # Normally /clock moved on and set-points are kept ``lockstep_ahead`` ticks ahead of it. A
         # repeated clock means the plant is waiting (a sample was lost, e.g. before every
         # subscription matched): send the set-points from tick k on again.
