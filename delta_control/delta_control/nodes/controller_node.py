@@ -67,7 +67,8 @@ PARAMS = [
     ParamSpec("state_timeout_s", float, "wall time without a joint state (after the first) before the plant "
               "is reported silent, s", min=0.01, max=600.0),
     ParamSpec("spin_poll_s", float, "lockstep: after a message, poll this long for the next one (the plant's next "
-              "state) before sleeping, s; skips a thread wake-up per message on the critical path; 0 = sleep at once",
+              "state) before sleeping, s; skips a thread wake-up per message on the critical path; 0 = sleep at once "
+              "(and always under realtime_priority: a SCHED_FIFO task's yield lets no normal task run)",
               min=0.0, max=0.01),
     ParamSpec("realtime_priority", int, "run this node (every thread, the DDS ones too) under SCHED_FIFO at this "
               "priority when the OS allows (delta sim, lockstep: the plant and the controller take turns on "
@@ -87,8 +88,9 @@ class ControllerNode(Node):
         self.controller.reset()
         self.preview_steps = preview_steps_needed(self.controller)
         self.lockstep = p["time_mode"] == "lockstep"
-        #: read by the LeanSpinner that spins this node (lockstep: the next state is due within a tick)
-        self.spin_poll_s = p["spin_poll_s"] if self.lockstep else 0.0
+        #: read by the LeanSpinner that spins this node (lockstep: the next state is due within a tick);
+        #: not under SCHED_FIFO (see the plant node: a real-time task's sched_yield lets no normal task run)
+        self.spin_poll_s = p["spin_poll_s"] if self.lockstep and not p["realtime_priority"] else 0.0
         q0 = np.asarray(setup.initial_theta, dtype=np.float64)
         self.hold_ref = ReferenceSample.hold(q0)
         self.setpoints = SetpointBuffer()

@@ -61,7 +61,8 @@ class PlantNodeConfig:
                                      unit="s", min=0.001, max=10.0)
     spin_poll_s: float = setting(0.001, "lockstep: after a message, poll this long for the next one (the "
                                  "controller's answer) before sleeping, s; skips a thread wake-up per message on the "
-                                 "critical path at the cost of CPU while an answer is due; 0 = sleep at once",
+                                 "critical path at the cost of CPU while an answer is due; 0 = sleep at once (and "
+                                 "always under realtime_priority: a SCHED_FIFO task's yield lets no normal task run)",
                                  unit="s", min=0.0, max=0.01)
     hold_stiffness_nm_per_rad: float = setting(200.0, "hold law stiffness, N m/rad", unit="N m/rad", min=0.0,
                                                max=1e5)

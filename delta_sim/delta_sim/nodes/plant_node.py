@@ -130,8 +130,10 @@ class PlantNode(LifecycleNode):
         self._wake: Any = None  # a guard condition, for the serial backend only (EventsExecutor has none)
         p = self.values
         self.lockstep_mode = p["time_mode"] == "lockstep"
-        #: read by the LeanSpinner that spins this node (lockstep: the command is due within a tick)
-        self.spin_poll_s = p["spin_poll_s"] if self.lockstep_mode else 0.0
+        #: read by the LeanSpinner that spins this node (lockstep: the command is due within a tick).
+        #: Not under SCHED_FIFO: a real-time task's sched_yield lets no normal task run, so its poll
+        #: would hold a core from the trajectory node and the clients.
+        self.spin_poll_s = p["spin_poll_s"] if self.lockstep_mode and not p["realtime_priority"] else 0.0
         actuation = p["actuation"]
         self.command_topic = ifc.command_topic(actuation)
         self.pub_state = self.create_publisher(JointState, ifc.JOINT_STATES, ifc.CONTROL_QOS)

@@ -151,3 +151,22 @@ def test_autostart_refuses_a_bad_combination_at_construction(ros_env: dict[str, 
                 "serial.direction": [1.0, 0.5, 1.0]}.items()])
     finally:
         rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.parametrize(("overrides", "poll_s"), [
+    ({}, 0.001),  # lockstep: the spinner polls for the controller's answer
+    ({"realtime_priority": 40}, 0.0),  # under SCHED_FIFO a yield lets no normal task run: no polling
+    ({"time_mode": "realtime"}, 0.0),  # realtime: the plant's own timer paces it
+    ({"spin_poll_s": 0.0}, 0.0),
+])
+def test_the_plant_polls_only_in_lockstep_under_normal_scheduling(ros_env: dict[str, str],
+                                                                  overrides: dict[str, object], poll_s: float) -> None:
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        node = PlantNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in
+                                                            {"autostart": False, **overrides}.items()])
+        assert node.spin_poll_s == poll_s
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
