@@ -266,12 +266,29 @@ class DriverFirmware:
 
     def _advance(self, t: float) -> None:
         """Integrate the robot from the last physics time to ``t`` with the present voltages and
-        accumulate the period means (what a PWM/ADC firmware averages) for the next STATUS."""
+        accumulate the period means (what a PWM/ADC firmware averages) for the next STATUS.
+
+        A gap longer than one status period (a stalled caller: the emulator's process was not
+        scheduled) is integrated in steps of at most one period, the applied voltages evaluated anew
+        at each (the watchdog's hold law, the coasting bridge's back-EMF), as the boards' own loop
+        runs whether or not anyone polls them; held for the whole gap, the hold law ran open-loop
+        for 100-200 ms stalls and swung the arms. Up to one period it is one step, as before."""
         dt = t - self._t_phys
         if dt <= 0.0 or self.physics_error is not None:
             return
+        total = min(dt, MAX_PHYSICS_GAP_S)
+        period = self.config.status_period_us * 1e-6
+        n = max(1, math.ceil(total / period - 1e-9))
+        h = total / n
+        for _ in range(n):
+            self._advance_step(h, dt if n == 1 else h)
+            if self.physics_error is not None:
+                break
+        self._t_phys = t
+
+    def _advance_step(self, h: float, dt_hold: float) -> None:
+        """One physics step of ``h`` s at the voltages applied now; the hold law's integral over ``dt_hold``."""
         v = self.applied_voltages()
-        h = min(dt, MAX_PHYSICS_GAP_S)
         i0 = self.plant.true_joints[2]
         try:
             self.plant.step(v, h)
@@ -285,12 +302,11 @@ class DriverFirmware:
             self._acc_v[j] += v[j] * h
             self._acc_i[j] += 0.5 * (i0[j] + i1[j]) * h
         self._acc_t += h
-        self._t_phys = t
         if self.state == P.DriverState.WATCHDOG and self.config.watchdog_action == P.WatchdogAction.HOLD:
             lim = HOLD_INTEGRAL_LIMIT_RAD_S
             for j in range(3):
                 e = self.direction[j] * (self._hold_counts[j] - self._counts(j)) / self.counts_per_rad
-                self._hold_int[j] = max(-lim, min(lim, self._hold_int[j] + e * dt))
+                self._hold_int[j] = max(-lim, min(lim, self._hold_int[j] + e * dt_hold))
 
     def _check_faults(self, t: float) -> None:
         cur = self.plant.true_joints[2]

@@ -516,3 +516,24 @@ def test_bad_construction_is_refused() -> None:
     plant = DeltaPlant(ROBOT, mode="motor", theta0=START)
     with pytest.raises(ParameterError, match=r"\+1 or -1"):
         DriverFirmware(plant, 0.0, direction=(1, 0, 1))
+
+
+def test_a_stalled_caller_does_not_stall_the_boards_own_loop() -> None:
+    """The watchdog's HOLD law runs on the boards whether or not their emulator's process is
+    scheduled: a 300 ms gap between two polls (a starved process) is integrated in steps of one
+    status period with the law evaluated at each, so the arm ends where it ends when polled every
+    period. Held for the whole gap (the voltage at the gap's start), the law ran open-loop and the
+    arms swung (the live "encoder mismatch" latches on a starved VM). Tolerance: one encoder count
+    (the law acts on counts; the two runs' steps differ by rounding of the step length only)."""
+    i_eq, _ = _equilibrium()
+    polled, stalled = Rig(current=i_eq), Rig(current=i_eq)
+    for rig in (polled, stalled):
+        _trip(rig, P.WatchdogAction.HOLD)
+        rig.run(0.03)  # the watchdog (20 ms) has tripped: the boards hold
+        assert rig.fw.state == P.DriverState.WATCHDOG
+    polled.run(0.33)
+    stalled.poll(0.33)  # nothing in between: one STATUS after the gap
+    count = 1.0 / polled.fw.counts_per_rad
+    a, b = np.array(polled.plant.true_joints[0]), np.array(stalled.plant.true_joints[0])
+    assert np.max(np.abs(a - b)) < count, (a - b, count)
+    assert np.max(np.abs(a - np.array(START))) > 2 * count  # the hold law had something to do
