@@ -112,7 +112,8 @@ def ping(req, resp):
     return resp
 node.create_service(Trigger, "/tool_stream/ping", ping)
 ex = SingleThreadedExecutor(); ex.add_node(node)
-end = time.monotonic() + 30
+end = time.monotonic() + 30  # discovery between two local processes: well under 1 s quiet, seconds on a slow VM;
+# a bound, not a pass condition (an unmatched client then misses samples and the count assertion fails)
 while (pub.get_subscription_count() < 1 or pub_desired.get_subscription_count() < 1) and time.monotonic() < end:
     ex.spin_once(timeout_sec=0.02)
 t0 = time.monotonic()

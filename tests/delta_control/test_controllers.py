@@ -143,6 +143,7 @@ def test_ctc_beyond_the_prediction_tolerance_evaluates_at_the_estimate(thesis_ro
     v = ctc.kd * (0.0 - omega) + ctc.kp * (th - theta) - d_hat
     m, h = model.mass_and_bias(theta, omega)
     lim = ctc.output_limit
+    # the same arithmetic as the law, in another order: rounding only (~1e-16 relative), 1e-12 bound
     np.testing.assert_allclose(cmd.value, np.clip(m @ v + h, -lim, lim), rtol=1e-12, atol=1e-15)
     # the closed loop with a kick: the same commands with or without prepare() too
     a, c1 = _ctc_closed_loop(thesis_robot, True, kick_at=200)

@@ -135,6 +135,7 @@ def test_ticks_per_s_is_the_clock_rate_over_the_recent_advancing_messages() -> N
         m.clock(10 * i, 100.0 + 0.005 * i)
         m.clock(10 * i, 100.0 + 0.005 * i + 0.001)  # a re-send of the same stamp
     rate = m.ticks_per_s()
+    # (tick difference) / (time difference) of given doubles: rounding of ~100.145 s stamps, ~1e-13 relative
     assert rate is not None and abs(rate - 2000.0) < 2000.0 * 1e-9
     t = 100.0 + 0.005 * 29
     for i in range(30, 30 + CLOCK_RATE_MARKS):  # now at half real time: 10 ticks per 20 ms
