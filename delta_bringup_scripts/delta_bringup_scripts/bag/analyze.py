@@ -254,6 +254,8 @@ def bag_log(bag: Bag, *, output_limit: float | None = None, steps: int | None = 
         counts = {t: len(st[t].values) for t in (JOINT_STATES, JOINT_SETPOINT, cmd_topic)}
         raise InputError(f"the bag has no stamp with a joint state, a joint set-point and a command "
                          f"(samples per topic: {counts}); was the suite running while it recorded?")
+    if stamps and not steps and ee:
+        stamps = _common_span(stamps, ee, cart_sp)
     if steps is not None:
         stamps = stamps[: int(steps)]
     n = len(stamps)
@@ -279,6 +281,22 @@ def bag_log(bag: Bag, *, output_limit: float | None = None, steps: int | None = 
     log = RunLog(t, ref, q, qd, q.copy(), x, u, effort, sat, np.zeros(n, dtype=bool), np.full(n, math.nan),
                  np.full(n, -1.0), np.full(n, math.nan), kind, dt_ns * 1e-9)
     return BagLog(log, t_ns, st, cmd_topic, missing, cart_ok)
+
+
+def _common_span(stamps: list[int], *tables: dict[int, Any]) -> list[int]:
+    """``stamps`` without the leading and trailing ones that some of ``tables`` lacks: the recorder
+    subscribes to each topic in turn (and a stream can end a tick before another at shutdown), so a
+    recording's first and last control periods may miss the tool position; a period missing in the
+    middle is a lost message and stays (the Cartesian figures then say "not recorded")."""
+    def complete(s: int) -> bool:
+        return all(s in tab for tab in tables)
+
+    lo, hi = 0, len(stamps)
+    while lo < hi and not complete(stamps[lo]):
+        lo += 1
+    while hi > lo and not complete(stamps[hi - 1]):
+        hi -= 1
+    return stamps[lo:hi] if hi > lo else stamps
 
 
 def _interpolated_setpoints(stream: Stream, topic: str, answered: list[int]) -> dict[int, Triple]:
