@@ -158,6 +158,7 @@ class DeltaPlant(JointBackend):
         self.dynamics.chain.full_state(t, td)  # raises if unreachable or singular
         self._t, self._td = t, td
         self._i = _t3(cur)
+        self._charge = (0.0, 0.0, 0.0)
         self._time = 0.0
         self._applied = (0.0, 0.0, 0.0)
         self._voltage = (0.0, 0.0, 0.0)
@@ -188,13 +189,15 @@ class DeltaPlant(JointBackend):
         u = (max(-lim, min(lim, c0)), max(-lim, min(lim, c1)), max(-lim, min(lim, c2)))
         saturated = u != (c0, c1, c2)
         t, td, cur = self._t, self._td, self._i
+        q0 = q1 = q2 = 0.0
         hit = self._beyond_limits(t)
         try:
             for _ in range(n):
                 if self._mode == "torque":
                     t, td = self._rk4_torque(t, td, u, h)
                 else:
-                    t, td, cur = self._rk4_motor(t, td, cur, u, h)
+                    t, td, cur, q = self._rk4_motor(t, td, cur, u, h)
+                    q0, q1, q2 = q0 + q[0], q1 + q[1], q2 + q[2]
                 hit = hit or self._beyond_limits(t)
             if not math.isfinite(sum(t) + sum(td) + sum(cur)):
                 raise SingularityError("the integration produced non-finite values")
@@ -205,6 +208,7 @@ class DeltaPlant(JointBackend):
                 f"rad/s, command = {list(u)} ({exc})") from None
         prev_meas = self._meas
         self._t, self._td, self._i = t, td, cur
+        self._charge = (q0, q1, q2)
         self._time += h_total
         self._applied = u if self._mode == "torque" else self._drive_torque(cur)
         self._voltage = u
@@ -246,6 +250,17 @@ class DeltaPlant(JointBackend):
         arrays; the currents are zero in torque mode). For callers that read the truth several
         times per step, such as the driver-board firmware (:mod:`delta_sim.hardware.firmware`)."""
         return self._t, self._td, self._i
+
+    @property
+    def step_charge(self) -> tuple[float, float, float]:
+        """The integral of each joint's armature current over the last :meth:`step`, A s (zero in
+        torque mode and after :meth:`reset`): RK4's quadrature of the current over each internal
+        step, the weights its state update gives the current's rate and the angle's, so the
+        armature equation holds over the step to rounding, ``L (i1 - i0) = u dt - R q - N K
+        (theta1 - theta0)``. A driver firmware's period-mean current is this over the period's
+        length (an endpoint average misses the current's rise within a step: the back-EMF speed
+        estimated from it was off by ~1 rad/s for 4-8 ms periods)."""
+        return self._charge
 
     def energy(self) -> tuple[float, float]:
         """Mechanical ``(kinetic, potential)`` energy of the true state, J."""
@@ -339,7 +354,9 @@ class DeltaPlant(JointBackend):
     def _rk4_motor(self, t: tuple[float, float, float], td: tuple[float, float, float],
                    cur: tuple[float, float, float], u: tuple[float, float, float], h: float
                    ) -> tuple[tuple[float, float, float], tuple[float, float, float],
-                              tuple[float, float, float]]:
+                              tuple[float, float, float], tuple[float, float, float]]:
+        """One RK4 step of ``h``: the new angles, rates and currents, and the current's integral
+        over the step (the same quadrature, :attr:`step_charge`)."""
         hh = 0.5 * h
 
         def add(x: tuple[float, float, float], dx: tuple[float, float, float], s: float
@@ -357,7 +374,8 @@ class DeltaPlant(JointBackend):
         tn = tuple(t[j] + s * (td[j] + 2.0 * v2[j] + 2.0 * v3[j] + v4[j]) for j in range(3))
         vn = tuple(td[j] + s * (a1[j] + 2.0 * a2[j] + 2.0 * a3[j] + a4[j]) for j in range(3))
         inew = tuple(cur[j] + s * (d1[j] + 2.0 * d2[j] + 2.0 * d3[j] + d4[j]) for j in range(3))
-        return (tn[0], tn[1], tn[2]), (vn[0], vn[1], vn[2]), (inew[0], inew[1], inew[2])
+        q = tuple(s * (cur[j] + 2.0 * i2[j] + 2.0 * i3[j] + i4[j]) for j in range(3))
+        return (tn[0], tn[1], tn[2]), (vn[0], vn[1], vn[2]), (inew[0], inew[1], inew[2]), (q[0], q[1], q[2])
 
     def _measure(self, t: tuple[float, float, float]) -> tuple[float, float, float]:
         x = list(t)

@@ -145,6 +145,33 @@ def test_motor_mode_voltage_saturates_and_moves(thesis_robot: Robot) -> None:
     assert plant.true_state.theta_dot[0] > 0.1  # positive voltage drives theta up
 
 
+def test_step_charge_closes_the_armature_equation_over_each_step(thesis_robot: Robot) -> None:
+    # L (i1 - i0) = u h - R q - N K (theta1 - theta0) holds for RK4's own quadrature q of the
+    # current (the weights of its angle and current updates) to rounding, over steps of 0.1-8 ms
+    # (1-8 internal sub-steps) and seeded random voltages: what a firmware's period-mean current
+    # must be for the back-EMF speed to match the encoder. The endpoint average (i0 + i1) h / 2,
+    # which the emulated firmware used, misses it when the current settles within the step
+    # (L / R = 1.6 ms here): measured 0.028 V s, 3.5 V over 8 ms, ~0.6 rad/s of back-EMF speed.
+    plant = DeltaPlant(thesis_robot, mode="motor")
+    m = plant.motor
+    rng = np.random.default_rng(7)
+    plant.reset([0.3, 0.4, 0.5])
+    assert plant.step_charge == (0.0, 0.0, 0.0)
+    worst_rk4, worst_ends = 0.0, 0.0
+    for _ in range(200):
+        h = float(rng.uniform(1e-4, 8e-3))
+        u = rng.uniform(-6.0, 6.0, 3)
+        th0, _, i0 = (np.array(x) for x in plant.true_joints)
+        plant.step(u, h)
+        th1, _, i1 = (np.array(x) for x in plant.true_joints)
+        lhs = m.inductance_h * (i1 - i0)
+        rest = u * h - m.gear_ratio * m.torque_constant_nm_per_a * (th1 - th0)
+        worst_rk4 = max(worst_rk4, float(np.abs(lhs - rest + m.resistance_ohm * np.array(plant.step_charge)).max()))
+        worst_ends = max(worst_ends, float(np.abs(lhs - rest + m.resistance_ohm * 0.5 * (i0 + i1) * h).max()))
+    assert worst_rk4 < 1e-12  # V s: rounding of ~1e-2 V s terms
+    assert worst_ends > 1e-3  # the endpoint average is not it (measured 2.8e-2)
+
+
 def test_torque_saturation(thesis_robot: Robot) -> None:
     plant = DeltaPlant(thesis_robot)
     plant.reset([0.3, 0.3, 0.3])

@@ -289,7 +289,6 @@ class DriverFirmware:
     def _advance_step(self, h: float, dt_hold: float) -> None:
         """One physics step of ``h`` s at the voltages applied now; the hold law's integral over ``dt_hold``."""
         v = self.applied_voltages()
-        i0 = self.plant.true_joints[2]
         try:
             self.plant.step(v, h)
         except DeltaError as exc:
@@ -297,10 +296,11 @@ class DriverFirmware:
             self.events.append(f"physics stopped, driver fault on every joint: {exc}")
             self.state = P.DriverState.FAULTED
             self.motor_flags = [f | P.MotorFlag.DRIVER_FAULT for f in self.motor_flags]
-        i1 = self.plant.true_joints[2]
+            return
+        q = self.plant.step_charge  # the current's integral over the step (the ADC's average)
         for j in range(3):
             self._acc_v[j] += v[j] * h
-            self._acc_i[j] += 0.5 * (i0[j] + i1[j]) * h
+            self._acc_i[j] += q[j]
         self._acc_t += h
         if self.state == P.DriverState.WATCHDOG and self.config.watchdog_action == P.WatchdogAction.HOLD:
             lim = HOLD_INTEGRAL_LIMIT_RAD_S
