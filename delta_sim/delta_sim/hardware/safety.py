@@ -11,10 +11,13 @@ clock) and asked with the time of the question, it decides:
   time constant :data:`MISMATCH_FILTER_S`, ``m_k = m_{k-1} + a (w_emf - w_enc - m_{k-1})`` with
   ``a = h / (MISMATCH_FILTER_S + h)``, over consecutive statuses only (an interval above
   :data:`CONSECUTIVE_FACTOR` status periods means statuses were lost or the drivers were silent:
-  the counts' difference then spans the gap while the period means cover the last period only);
+  the counts' difference then spans the gap while the period means cover the last period only),
+  and not the period after such a gap either (the back-EMF's ``L di/dt`` differences two period
+  means: along a run of periods those terms telescope to one bounded residue, set against a mean
+  over a gap they do not);
   beyond ``encoder_mismatch_rad_s`` while the drivers drive, it latches (a frozen or slipping
   encoder: the bridge disables the drivers). A joint whose encoder is frozen while it turns at
-  ``w`` trips after ``k = floor(ln(1 - limit / w) / ln(1 - a)) + 1`` statuses, about
+  ``w`` trips after ``k = floor(ln(1 - limit / w) / ln(1 - a)) + 2`` statuses (the first speed is not compared), about
   ``-MISMATCH_FILTER_S ln(1 - limit / w)``;
 * **latched faults**: a motor fault flag (over-current, encoder error, driver fault) or the
   FAULTED state once the drivers were seen enabled, a driver reboot (a CONFIG_ACK with a new
@@ -117,6 +120,7 @@ class SafetySupervisor:
         #: filtered back-EMF minus encoder speed per joint, rad/s
         self.mismatch_rad_s: FloatArray = np.zeros(3)
         self._armed = False  # an ENABLED status was seen since clear(): motor faults latch
+        self._consecutive = False  # the previous STATUS followed its predecessor by about a period
         self._stale_reported = False
         self._last_enable_s = -math.inf
 
@@ -165,7 +169,11 @@ class SafetySupervisor:
         if self._armed and (faults or st.state == P.DriverState.FAULTED):
             latch = Latch("driver fault: " + ("; ".join(faults) or "state FAULTED"), disable=False)
         raw, emf, h = est.raw_velocity_rad_s, est.emf_velocity_rad_s, est.interval_s
-        if raw is not None and emf is not None and 0.0 < h <= CONSECUTIVE_FACTOR * self.status_period_s:
+        consecutive = 0.0 < h <= CONSECUTIVE_FACTOR * self.status_period_s
+        # the back-EMF's inductance term differences this period's mean current with the previous
+        # period's: compared only when that one was a period too, so the term telescopes along a run
+        follows, self._consecutive = self._consecutive, consecutive and raw is not None
+        if raw is not None and emf is not None and consecutive and follows:
             a = h / (self.filter_s + h)
             self.mismatch_rad_s = self.mismatch_rad_s + a * ((emf - raw) - self.mismatch_rad_s)
             bad = np.abs(self.mismatch_rad_s) > self.encoder_mismatch_rad_s

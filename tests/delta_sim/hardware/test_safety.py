@@ -69,9 +69,10 @@ def test_stale_is_not_reported_before_referencing_or_while_disconnected() -> Non
 
 def test_frozen_encoder_trips_when_the_filter_says() -> None:
     # The motor turns at w (V = R i + K N w, constant current: no L di/dt), the encoder is stuck.
-    # Per status the filter sees w_emf - 0 and m_k = w_emf (1 - (1 - a)^k), a = T / (F + T): it
-    # latches at the first k with m_k > limit, k = floor(ln(1 - limit / w_emf) / ln(1 - a)) + 1,
-    # about -F ln(1 - limit / w) = 8.2 ms at 0.5 rad/s (5 statuses; 5 mrad of travel).
+    # The first status with a speed (k = 1) follows one without: not compared (the inductance
+    # term needs two periods). From k = 2 the filter sees w_emf - 0 and m_k = w_emf (1 - (1 - a)^(k - 1)),
+    # a = T / (F + T): it latches at the first k with m_k > limit, k = floor(ln(1 - limit / w_emf) /
+    # ln(1 - a)) + 2, about one period + -F ln(1 - limit / w) = 8.2 ms at 0.5 rad/s (6 statuses).
     limit, w, i = 0.02, 0.5, 1.0
     sup = ready(SafetySupervisor(0.1, limit))
     est = StatusEstimator(CFG, MOTOR)
@@ -85,14 +86,14 @@ def test_frozen_encoder_trips_when_the_filter_says() -> None:
         e, latch = feed(sup, est, status(k, current_ma=(1000, 0, 0), duty=(duty, 0, 0)), k * T)
         assert e.emf_velocity_rad_s is not None
         w_emf = float(e.emf_velocity_rad_s[0])
-        np.testing.assert_allclose(sup.mismatch_rad_s[0], w_emf * (1.0 - (1.0 - a) ** k), rtol=1e-12)
+        np.testing.assert_allclose(sup.mismatch_rad_s[0], w_emf * (1.0 - (1.0 - a) ** (k - 1)), rtol=1e-12)
         if latch is not None:
             tripped_at = k
             assert latch.disable and "encoder mismatch on joint 1" in latch.text
             break
     assert abs(w_emf - w) < 0.5 / P.DUTY_SCALE * SUPPLY_V / KN  # duty rounding only
-    assert tripped_at == math.floor(math.log(1.0 - limit / w_emf) / math.log(1.0 - a)) + 1 == 5
-    assert abs(tripped_at * T + MISMATCH_FILTER_S * math.log(1.0 - limit / w)) < T
+    assert tripped_at == math.floor(math.log(1.0 - limit / w_emf) / math.log(1.0 - a)) + 2 == 6
+    assert abs((tripped_at - 1) * T + MISMATCH_FILTER_S * math.log(1.0 - limit / w)) < T
     assert sup.latched is not None and not sup.can_command(tripped_at * T)
 
 
@@ -121,6 +122,28 @@ def test_a_healthy_joint_never_trips() -> None:
         theta_prev, i_prev = theta, i
     assert worst <= bound, (worst, bound)
     assert bound < 0.02 / 10
+
+
+def test_a_gap_and_the_period_after_it_are_not_compared() -> None:
+    # The back-EMF speed of a period takes L (i_k - i_(k-1)) / h from two period-mean currents, so
+    # after statuses went missing (an interval > 1.5 T) the next period's mean current is set
+    # against a mean over the whole gap: neither the gap nor that period enters the filter, the one
+    # after does. Statuses with the encoder stuck at 0 and the motor turning (duty for 0.5 rad/s).
+    sup = ready(SafetySupervisor(0.1, 0.02))
+    est = StatusEstimator(CFG, MOTOR)
+    duty = round((R * 1.0 + KN * 0.5) / SUPPLY_V * P.DUTY_SCALE)
+
+    def at(k: int) -> np.ndarray:
+        feed(sup, est, status(k, current_ma=(1000, 0, 0), duty=(duty, 0, 0)), k * T)
+        return sup.mismatch_rad_s.copy()
+
+    at(0)
+    assert at(1)[0] == 0.0  # the first speed: no previous period
+    m2 = at(2)
+    assert m2[0] > 0.0
+    assert at(5)[0] == m2[0]  # a gap of 3 T: not compared ...
+    assert at(6)[0] == m2[0]  # ... nor the period after it
+    assert at(7)[0] > m2[0]  # a run again
 
 
 def test_motor_fault_latches_until_cleared() -> None:
