@@ -68,6 +68,33 @@ def test_observer_predicts_a_constant_acceleration_exactly() -> None:
             obs.predict(bad)
 
 
+def test_observer_takes_the_interval_of_a_jittery_stream() -> None:
+    """Readings taken up to half a period early or late (seeded, 1 kHz nominal) of the same
+    constant-acceleration motion: given each reading's time, the update spans the interval (the
+    transition is exact for this motion, the gain placed for the interval, on a 1 % grid), so the
+    estimate converges as on a regular stream (1e-9 rad/s after 1 s). Taking every interval as the
+    period (no times) is what the drivers' jitter cost: the motion of a late reading lands in
+    the disturbance estimate. Times one period apart to rounding update as without times, bit for
+    bit."""
+    dt = 1e-3
+    rng = np.random.default_rng(3)
+    q0, v0, a = np.array([0.3, 0.5, 0.7]), np.array([0.2, -0.1, 0.0]), np.array([1.5, -0.5, 2.0])
+    times = np.arange(1001) * dt + rng.uniform(-0.5, 0.5, 1001) * dt
+    timed, untimed = ExtendedStateObserver(dt, 200.0), ExtendedStateObserver(dt, 200.0)
+    for t in times:
+        q = q0 + v0 * t + 0.5 * a * t * t
+        _, w_timed, _ = timed.update(q, float(t))
+        _, w_untimed, _ = untimed.update(q)
+    t_end = float(times[-1])
+    np.testing.assert_allclose(w_timed, v0 + a * t_end, atol=1e-9)
+    assert float(np.max(np.abs(w_untimed - (v0 + a * t_end)))) > 1e-2
+    regular, plain = ExtendedStateObserver(dt, 200.0), ExtendedStateObserver(dt, 200.0)
+    for k in range(200):
+        t = k * dt  # (k * dt - (k - 1) * dt differs from dt by rounding)
+        q = q0 + v0 * t
+        np.testing.assert_array_equal(regular.update(q, t)[1], plain.update(q)[1])
+
+
 def test_ctc_torque_is_model_inverse_and_saturates(thesis_robot: Robot) -> None:
     model = ControllerModel(thesis_robot)
     ctc = ComputedTorqueController(model, 1e-3)

@@ -89,9 +89,10 @@ class ComputedTorqueController(Controller):
         #: steps whose model terms were evaluated at the estimate (no prediction, or beyond the tolerance)
         self.unprepared_steps = 0
 
-    def estimate(self, measurement: JointMeasurement) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Observer update: (theta_hat, omega_hat, d_hat)."""
-        state = self.observer.update(measured_position(measurement))
+    def estimate(self, measurement: JointMeasurement, t: float | None = None
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Observer update with the measurement taken at ``t`` (s): (theta_hat, omega_hat, d_hat)."""
+        state = self.observer.update(measured_position(measurement), t)
         self.last_state = state
         return state
 
@@ -135,7 +136,7 @@ class ComputedTorqueController(Controller):
 
     def step(self, t: float, measurement: JointMeasurement, reference: ReferenceSample) -> Command:
         self.prepare()  # a no-op when the loop already called it: the same terms either way
-        theta, omega, d_hat = self.estimate(measurement)
+        theta, omega, d_hat = self.estimate(measurement, t)
         if self.lookahead_s > 0.0:  # act for the instant the command takes effect (the reference is for it)
             theta, omega = self.observer.predict(self.lookahead_s)
             self.last_state = (theta, omega, d_hat)

@@ -246,7 +246,7 @@ class MPCController(Controller):
 
     def step(self, t: float, measurement: JointMeasurement, reference: ReferenceSample) -> Command:
         t0 = time.perf_counter()
-        theta, omega, d_hat = self.observer.update(measured_position(measurement))
+        theta, omega, d_hat = self.observer.update(measured_position(measurement), t)
         self.last_state = (theta, omega, d_hat)
         m, h = self.model.mass_and_bias(theta, omega)
         n = self.horizon
