@@ -153,6 +153,8 @@ class SerialDriverBackend(StreamingBackend):
         #: where homing found the switches (``None`` before / with homing "none")
         self.homing_result: HomingResult | None = None
         self.status_count = 0
+        #: statuses not answered: an older one of several read at once (:meth:`_on_status`)
+        self.superseded = 0
         self.commands_sent = 0
         self.commands_suppressed = 0
         #: receive time of the newest STATUS and send time of the newest COMMAND, s (clock)
@@ -393,7 +395,7 @@ class SerialDriverBackend(StreamingBackend):
         with self._lock:
             counters = Counters(self.commands_sent, self.commands_suppressed, self.reconnects,
                                 self._rate.rate(now), tuple(self.rtt_s), self._reading_age_s,
-                                self.driver_clock.round_trip_s)
+                                self.driver_clock.round_trip_s, self.superseded)
             return build_health(now, self.config.port, self._ever_connected, self.supervisor, self.holding,
                                 self.offset_rad, self.parser, self.seq_filter, self._errors, counters)
 
@@ -611,13 +613,13 @@ class SerialDriverBackend(StreamingBackend):
             self._log("info", "driver status stream is back")
 
     def _on_data(self, data: bytes, now: float) -> None:
-        for seq, msg in self.parser.feed(data):
-            # One sequence counter per sender, over every frame type: repeats and old frames are
-            # dropped, gaps are frames lost on the way.
-            if not self.seq_filter.accept(seq):
-                continue
+        # One sequence counter per sender, over every frame type: repeats and old frames are
+        # dropped, gaps are frames lost on the way.
+        frames = [msg for seq, msg in self.parser.feed(data) if self.seq_filter.accept(seq)]
+        newest = max((k for k, msg in enumerate(frames) if isinstance(msg, P.Status)), default=-1)
+        for k, msg in enumerate(frames):
             if isinstance(msg, P.Status):
-                self._on_status(msg, now)
+                self._on_status(msg, now, answer=k == newest)
             elif isinstance(msg, P.ConfigAck):
                 self._on_config_ack(msg)
             elif isinstance(msg, P.Pong):
@@ -637,7 +639,13 @@ class SerialDriverBackend(StreamingBackend):
         if latch is not None:
             self._log("error", latch.text)
 
-    def _on_status(self, st: P.Status, now: float) -> None:
+    def _on_status(self, st: P.Status, now: float, answer: bool = True) -> None:
+        """A STATUS read at ``now``. Every one updates the reading, the supervisor and the
+        referencing; only an ``answer``ed one -- the newest of the bytes read at once -- steps the
+        hold, calls the listener and re-sends the held torque: the older ones of a burst (the I/O
+        thread was held up, or the drivers' statuses bunched) are superseded by it, and a command
+        computed from them would be overwritten on arrival while its compute delayed the one that
+        counts (counted in :attr:`superseded`)."""
         with self._lock:
             est = self.estimator.update(st, self._saturated)
             latch = self.supervisor.on_status(now, st, est)
@@ -663,12 +671,15 @@ class SerialDriverBackend(StreamingBackend):
                 self._execute(job, step, now)
                 if step.sample is not None:
                     sample = step.sample
-            elif self._hold is not None:
+            elif self._hold is not None and answer:
                 self._step_hold(self._hold, est, now)
             self._sample = sample
             self._unread.append((taken, sample))
             listener = self._listener
             self._cond.notify_all()
+            if not answer:
+                self.superseded += 1
+                return
         if listener is not None:
             listener(sample, taken)  # no lock held: it may send(), hold(), release()
         if self._mode != "torque":

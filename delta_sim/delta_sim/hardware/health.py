@@ -79,6 +79,8 @@ class Counters:
     reading_age_s: float = 0.0
     #: the best recent PING round trip, s (``None`` before the first PONG)
     ping_rtt_best_s: float | None = None
+    #: statuses superseded by a newer one read at once (not answered)
+    superseded: int = 0
 
 
 def _state_name(st: P.Status | None) -> str:
@@ -135,7 +137,7 @@ def build_health(now: float, port: str, ever_connected: bool, supervisor: Safety
         ("frames_lost", str(seq_filter.gaps)), ("driver_rx_errors", str(st.rx_errors if st else 0)),
         ("encoder_mismatch_rad_s", str(np.round(sv.mismatch_rad_s, 4).tolist())),
         ("commands_sent", str(counters.commands_sent)), ("commands_suppressed", str(counters.commands_suppressed)),
-        ("reconnects", str(counters.reconnects)),
+        ("reconnects", str(counters.reconnects)), ("statuses_superseded", str(counters.superseded)),
     )
     return BackendHealth(level, msg, values, sv.can_command(now))
 

@@ -179,6 +179,40 @@ def _pd(b: SerialDriverBackend) -> Callable[[JointSample, float], None]:
     return listener
 
 
+def test_statuses_read_at_once_are_answered_once_for_the_newest() -> None:
+    # The I/O thread was held up (or the statuses bunched on the way): three STATUS frames arrive
+    # in one read. Each updates the reading and the supervisor; only the newest is answered (one
+    # listener call, one COMMAND), the two older are counted as superseded.
+    bench = _referenced("torque")
+    b = bench.bridge
+    b.release()
+    seen: list[float] = []
+    pd = _pd(b)
+
+    def listener(sample: JointSample, recv_s: float) -> None:
+        seen.append(sample.time_s)
+        pd(sample, recv_s)
+
+    b.set_listener(listener)
+    bench.run(0.1)
+    n_seen, n_status, sent = len(seen), b.status_count, b.commands_sent
+    burst, times = b"", []
+    for _ in range(3):
+        times.append(bench.fw.next_status_s)
+        burst += bench.fw.poll(times[-1])
+    bench.t = times[-1] + LATENCY_S
+    assert bench.port is not None
+    bench.port.feed(burst)
+    bench.bridge.link.poll()
+    assert b.status_count == n_status + 3 and b.superseded == 2
+    assert len(seen) == n_seen + 1 and b.commands_sent == sent + 1
+    assert seen[-1] == pytest.approx(b.read().time_s) and b.read().time_s - seen[-2] == pytest.approx(
+        3 * b.config.status_period_s, abs=1e-6)  # the newest, three periods after the last answered
+    assert dict(b.health().values)["statuses_superseded"] == "2"
+    bench.run(0.1)  # one at a time again: each answered
+    assert b.superseded == 2 and len(seen) - n_seen - 1 == b.status_count - n_status - 3
+
+
 def test_torque_mode_sends_one_command_per_status() -> None:
     bench = _referenced("torque")
     b = bench.bridge
