@@ -46,6 +46,9 @@ HOLD_INTEGRAL_LIMIT_RAD_S = 0.5
 #: Longest physics step, s: a longer gap between two calls (a stalled caller) is integrated as
 #: this much (the clock moves on regardless).
 MAX_PHYSICS_GAP_S = 0.5
+#: Most STATUS frames sent at once after a stalled caller (the older ones due are lost): 64 x 35
+#: bytes stay within a pseudo-terminal's buffer.
+MAX_BUNCH = 64
 #: UNDER_VOLTAGE is set while the supply is below this fraction of the motors' nominal supply.
 UNDER_VOLTAGE_FRACTION = 0.8
 #: The message types the boards accept (the PC's).
@@ -153,24 +156,18 @@ class DriverFirmware:
         """Bytes from the PC, arrived at ``t`` (s): parse them and act on every valid frame.
         Answers (CONFIG_ACK, PONG) are queued for the next :meth:`poll`."""
         if data:
+            self._advance(t, through=False)  # the statuses due before the bytes came go out first
             for seq, msg in self.parser.feed(data):
                 self._handle(seq, msg, t)
 
     def poll(self, t: float) -> bytes:
-        """The bytes to transmit at ``t`` (s): the queued answers, then a STATUS if one is due
-        (``t >= next_status_s``; missed periods are skipped, not bunched). Empty when silent."""
-        if t >= self._next_status:
+        """The bytes to transmit at ``t`` (s): the queued answers and every STATUS due by ``t``, in the
+        order they arose. Each STATUS is taken at its own due time on the period grid, as the
+        boards' loop runs whether or not anyone polls them: after a stalled caller (the emulator's
+        process was not scheduled) the ones it missed go out at once, up to :data:`MAX_BUNCH`
+        (older ones are lost). Empty when silent."""
+        if t >= self._next_status - 1e-9:
             self._advance(t)
-            self._check_faults(t)
-            self._queue(self._status(t))
-            if self.trace is not None:
-                self.trace.append((t, int(self.state), tuple(self.duty), self.plant.true_joints[0], self.ack_seq))
-            self.stats.status_sent += 1
-            self.global_flags &= ~P.GlobalFlag.COMMAND_REJECTED
-            period = self.config.status_period_us * 1e-6
-            self._next_status += period
-            if self._next_status < t:
-                self._next_status = t + period
         out = bytes(self._out)
         self._out.clear()
         return out
@@ -264,30 +261,48 @@ class DriverFirmware:
         self._tx_seq = (self._tx_seq + 1) & 0xFFFF
         self._out += P.encode_frame(msg, self._tx_seq)
 
-    def _advance(self, t: float) -> None:
-        """Integrate the robot from the last physics time to ``t`` with the present voltages and
-        accumulate the period means (what a PWM/ADC firmware averages) for the next STATUS.
-
-        A gap longer than one status period (a stalled caller: the emulator's process was not
-        scheduled) is integrated in steps of at most one period, the applied voltages evaluated anew
-        at each (the watchdog's hold law, the coasting bridge's back-EMF), as the boards' own loop
-        runs whether or not anyone polls them; held for the whole gap, the hold law ran open-loop
-        for 100-200 ms stalls and swung the arms. Up to one period it is one step, as before."""
-        dt = t - self._t_phys
-        if dt <= 0.0 or self.physics_error is not None:
-            return
-        total = min(dt, MAX_PHYSICS_GAP_S)
+    def _advance(self, t: float, through: bool = True) -> None:
+        """Run the boards' loop from the last physics time to ``t``: the robot integrated with the
+        voltages applied (evaluated anew every status period: the watchdog's hold law, the coasting
+        bridge's back-EMF), the period means (what a PWM/ADC firmware averages) accumulated, and at
+        each status time on the way the fault checks and the STATUS (:meth:`poll`). A gap longer
+        than :data:`MAX_PHYSICS_GAP_S` is integrated as that much (its start is lost). A frame
+        arriving at ``t`` comes before a STATUS due then (``through=False``: up to, not at, ``t``)."""
         period = self.config.status_period_us * 1e-6
-        n = max(1, math.ceil(total / period - 1e-9))
-        h = total / n
-        for _ in range(n):
-            self._advance_step(h, dt if n == 1 else h)
-            if self.physics_error is not None:
-                break
+        if t - self._t_phys > MAX_PHYSICS_GAP_S:
+            self._t_phys = t - MAX_PHYSICS_GAP_S
+        lost = t - MAX_BUNCH * period + 1e-9  # statuses due up to here are lost
+        if self._next_status <= lost:
+            self._next_status += (math.floor((lost - self._next_status) / period) + 1) * period
+        # (1 ns: the rounding of the grid's running sum, far below the boards' 1 us clock)
+        while self._next_status < t - 1e-9 or (through and self._next_status <= t + 1e-9):
+            due = self._next_status
+            self._integrate(due, period)
+            self._check_faults(due)
+            self._queue(self._status(due))
+            if self.trace is not None:
+                self.trace.append((due, int(self.state), tuple(self.duty), self.plant.true_joints[0], self.ack_seq))
+            self.stats.status_sent += 1
+            self.global_flags &= ~P.GlobalFlag.COMMAND_REJECTED
+            self._next_status = due + period
+        self._integrate(t, period)
+
+    def _integrate(self, t: float, period: float) -> None:
+        """The robot from the last physics time to ``t`` in steps of at most ``period``."""
+        dt = t - self._t_phys
+        if dt <= 0.0:
+            return
+        if self.physics_error is None:
+            n = max(1, math.ceil(dt / period - 1e-9))
+            h = dt / n
+            for _ in range(n):
+                self._advance_step(h)
+                if self.physics_error is not None:
+                    break
         self._t_phys = t
 
-    def _advance_step(self, h: float, dt_hold: float) -> None:
-        """One physics step of ``h`` s at the voltages applied now; the hold law's integral over ``dt_hold``."""
+    def _advance_step(self, h: float) -> None:
+        """One physics step of ``h`` s at the voltages applied now, and the hold law's integral over it."""
         v = self.applied_voltages()
         try:
             self.plant.step(v, h)
@@ -306,7 +321,7 @@ class DriverFirmware:
             lim = HOLD_INTEGRAL_LIMIT_RAD_S
             for j in range(3):
                 e = self.direction[j] * (self._hold_counts[j] - self._counts(j)) / self.counts_per_rad
-                self._hold_int[j] = max(-lim, min(lim, self._hold_int[j] + e * dt_hold))
+                self._hold_int[j] = max(-lim, min(lim, self._hold_int[j] + e * h))
 
     def _check_faults(self, t: float) -> None:
         cur = self.plant.true_joints[2]
@@ -379,7 +394,7 @@ class DriverFirmware:
 
     def _enable(self, msg: P.Enable, t: float) -> None:
         self.stats.enables += 1
-        self._advance(t)
+        self._advance(t, through=False)
         if msg.clear_faults:
             self.global_flags &= ~(P.GlobalFlag.WATCHDOG_TRIPPED | P.GlobalFlag.COMMAND_REJECTED)
             self.motor_flags = [self._injected[j] & P.MotorFlag.LATCHED for j in range(3)]
@@ -398,7 +413,7 @@ class DriverFirmware:
             self.stats.commands_rejected += 1
             self.global_flags |= P.GlobalFlag.COMMAND_REJECTED
             return
-        self._advance(t)  # the old duty up to now, the new one from now
+        self._advance(t, through=False)  # the old duty up to now, the new one from now
         if msg.mode == P.CommandMode.DUTY:
             self.duty = [v / P.DUTY_SCALE for v in msg.values]
         else:
@@ -415,4 +430,4 @@ def _joint(joint: int) -> int:
 
 
 __all__ = ["ACCEPTED", "HOLD_INTEGRAL_LIMIT_RAD_S", "HOLD_KI_V_PER_RAD_S", "HOLD_KP_V_PER_RAD",
-           "MAX_PHYSICS_GAP_S", "UNDER_VOLTAGE_FRACTION", "DriverFirmware", "FirmwareStats", "TraceRecord"]
+           "MAX_BUNCH", "MAX_PHYSICS_GAP_S", "UNDER_VOLTAGE_FRACTION", "DriverFirmware", "FirmwareStats", "TraceRecord"]

@@ -25,6 +25,7 @@ from delta_sim.hardware import protocol as P
 from delta_sim.hardware.firmware import (
     HOLD_KI_V_PER_RAD_S,
     HOLD_KP_V_PER_RAD,
+    MAX_BUNCH,
     MAX_PHYSICS_GAP_S,
     DriverFirmware,
 )
@@ -192,10 +193,11 @@ def test_repeated_old_and_corrupt_frames_are_dropped_and_counted() -> None:
     bad = bytearray(P.encode_frame(P.Command.duty([0.9, 0.9, 0.9]), 12))
     bad[3] ^= 0x01  # a flipped bit: CRC error
     rig.fw.receive(bytes(bad), 0.0004)
-    s = rig.status(0.0)
+    assert rig.status(0.0).ack_seq == 0  # the power-up STATUS went out before those frames came
+    s = rig.status(0.002)
     assert s.ack_seq == 11 and s.rx_errors == 3
     assert rig.fw.stats.out_of_order == 2 and rig.fw.parser.stats.crc_errors == 1
-    assert all(abs(m.duty - 0.1 * Q15) <= 1 for m in rig.status(0.002).motors)
+    assert all(abs(m.duty - 0.1 * (0.002 - 0.0001) / 0.002 * Q15) <= 1 for m in s.motors)  # 0.1 from 0.1 ms
     # a CONFIG restarts the sequence (a host that reconnects starts again low)
     rig.send(P.Config(), 0.003, seq=1)
     rig.send(P.Command.duty([0.3, 0.3, 0.3]), 0.003, seq=2)
@@ -430,9 +432,10 @@ def test_ping_is_answered_at_once_with_both_clocks() -> None:
     assert rig.fw.stats.pings == 1
 
 
-def test_status_cadence_and_skipped_periods() -> None:
-    """STATUS every status_period_us however often the caller polls; after a stall one STATUS,
-    not a burst, and the schedule restarts from then."""
+def test_status_cadence_and_a_stalled_caller() -> None:
+    """STATUS every status_period_us however often the caller polls, each taken at its due time;
+    after a stall the missed ones at once (the boards' loop ran), on the same grid; after a stall
+    longer than MAX_BUNCH periods only the newest MAX_BUNCH (the older ones are lost)."""
     rig = Rig()
     times = []
     for k in range(0, 1006):  # poll every 0.1 ms for 0.1005 s
@@ -441,11 +444,16 @@ def test_status_cadence_and_skipped_periods() -> None:
             assert isinstance(m, P.Status)
             times.append((t, m.driver_time_us))
     assert len(times) == 51
-    assert all(abs(us - 1e6 * t) <= 1 for t, us in times)
-    assert np.allclose(np.diff([t for t, _ in times]), PERIOD, atol=1.01e-4)  # the 0.1 ms poll grid
-    assert rig.poll(0.1111) and rig.fw.next_status_s == pytest.approx(0.1131)  # late: one, then + T
-    assert rig.poll(0.1130) == []
-    assert rig.fw.stats.status_sent == 52
+    assert all(abs(us - 1e6 * k * PERIOD) <= 1 for k, (_, us) in enumerate(times))  # on the grid
+    assert all(0.0 <= t - us * 1e-6 < 1.01e-4 for t, us in times)  # sent at the first poll after
+    burst = rig.poll(0.1111)  # late: the ones due at 102, 104, ..., 110 ms at once
+    assert [m.driver_time_us for m in burst if isinstance(m, P.Status)] == [102000, 104000, 106000, 108000, 110000]
+    assert rig.fw.next_status_s == pytest.approx(0.112) and rig.poll(0.1119) == []
+    assert rig.fw.stats.status_sent == 56
+    burst = rig.poll(0.112 + (MAX_BUNCH + 10) * PERIOD)
+    us = [m.driver_time_us for m in burst if isinstance(m, P.Status)]
+    assert len(us) == MAX_BUNCH and us[-1] == round((0.112 + (MAX_BUNCH + 10) * PERIOD) * 1e6)
+    assert np.all(np.diff(us) == round(PERIOD * 1e6))
 
 
 def test_long_gap_is_integrated_as_at_most_max_physics_gap() -> None:
@@ -532,7 +540,7 @@ def test_a_stalled_caller_does_not_stall_the_boards_own_loop() -> None:
         rig.run(0.03)  # the watchdog (20 ms) has tripped: the boards hold
         assert rig.fw.state == P.DriverState.WATCHDOG
     polled.run(0.33)
-    stalled.poll(0.33)  # nothing in between: one STATUS after the gap
+    stalled.poll(0.33)  # nothing in between: the gap's statuses at once at its end
     count = 1.0 / polled.fw.counts_per_rad
     a, b = np.array(polled.plant.true_joints[0]), np.array(stalled.plant.true_joints[0])
     assert np.max(np.abs(a - b)) < count, (a - b, count)
