@@ -32,6 +32,8 @@ SETPOINT_CHUNK = 50
 SETPOINT_LEAD_S = 0.2
 #: How often the host stalls in ``delta bench hw-delay --stall-ms`` (not a multiple of the periods), s.
 STALL_PERIOD_S = 0.37
+#: The fraction of the boards' polls that come late in ``delta bench hw-delay --board-late-ms``.
+BOARD_LATE_FRACTION = 0.3
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,7 @@ class DelayRun:
 
 def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, compensate: bool = True,
                        seed: int = 0, short: bool = True, stamp_mode: str = "taken", stall_s: float = 0.0,
-                       stall_period_s: float = 0.5) -> DelayRun:
+                       stall_period_s: float = 0.5, board_late_s: float = 0.0) -> DelayRun:
     """The thesis circle on the emulated firmware at ``rate_hz`` with commands landing ``delay_s +
     U(0, jitter_s)`` after their STATUS (module docstring).
 
@@ -65,9 +67,13 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
     ``compensate``, a look-ahead of its age when handled + ``delay_s + jitter_s / 2``) or "arrival"
     (the reading stamped when handled, no look-ahead: the bridge before the driver clock). With
     ``stall_s`` > 0 the host stalls for that long every ``stall_period_s`` (a loaded machine): the
-    readings taken meanwhile are handled at the stall's end, at once. The bridge's safety checks
+    readings taken meanwhile are handled at the stall's end, at once (as the bridge does, only the
+    newest answered). The bridge's safety checks
     (:class:`~delta_sim.hardware.safety.SafetySupervisor`: the encoder/back-EMF check) run on
-    every reading; a latch is reported as a fault.
+    every reading; a latch is reported as a fault. With ``board_late_s`` > 0 the emulated boards'
+    process is scheduled late (a starved emulator): a seeded :data:`BOARD_LATE_FRACTION` of the
+    polls come ``U(0, board_late_s)`` after the STATUS was due, and the boards send what was due
+    then (:meth:`~delta_sim.hardware.firmware.DriverFirmware.poll`).
 
     Raises:
         ParameterError: a rate outside 50..2000 Hz, a negative or non-finite delay or jitter.
@@ -93,7 +99,8 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
         raise ParameterError(f"rate must be 50..2000 Hz (the drivers' status periods), got {rate_hz!r}")
     if stamp_mode not in ("taken", "arrival"):
         raise ParameterError(f"stamp_mode must be 'taken' or 'arrival', got {stamp_mode!r}")
-    for name, v in (("delay_s", delay_s), ("jitter_s", jitter_s), ("stall_s", stall_s)):
+    for name, v in (("delay_s", delay_s), ("jitter_s", jitter_s), ("stall_s", stall_s),
+                    ("board_late_s", board_late_s)):
         if not (math.isfinite(v) and v >= 0.0):
             raise ParameterError(f"{name} must be finite and >= 0 s, got {v!r}")
     robot = load_robot("thesis_delta")
@@ -129,6 +136,8 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
     times: list[float] = []
     thetas: list[np.ndarray] = []
     latch = ""
+    late_rng = np.random.default_rng(seed + 1)
+    next_poll = 0.0
     while t <= t_end:
         while chunks and stamps[chunks[0].start] * 1e-9 <= t + SETPOINT_LEAD_S:  # sent ahead, as the live stream
             c = chunks.pop(0)
@@ -136,19 +145,29 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
                               samples.joint_velocity[c], samples.joint_acceleration[c], t)
         while pending and pending[0][0] <= t:
             fw.receive(pending.pop(0)[1], t)
-        for _, msg in parser.feed(fw.poll(t)):
+        out = b""
+        if t >= next_poll:  # the boards' process runs (late, with board_late_s)
+            out = fw.poll(t)
+            late = board_late_s > 0.0 and late_rng.uniform() < BOARD_LATE_FRACTION
+            next_poll = fw.next_status_s + (late_rng.uniform(0.0, board_late_s) if late else 0.0)
+        for _, msg in parser.feed(out):
             if isinstance(msg, P.Status):
                 times.append(t)
                 thetas.append(np.array(plant.true_joints[0]))
                 k = int(t / stall_period_s) if stall_s > 0.0 else -1
                 held = stall_s > 0.0 and k > 0 and t < k * stall_period_s + stall_s  # the host is stalled
-                inbox.append((k * stall_period_s + stall_s if held else t, t, msg))
+                taken = msg.driver_time_us * 1e-6  # the boards' clock starts at 0 here: when it was taken
+                inbox.append((k * stall_period_s + stall_s if held else t, taken, msg))
+        batch = []  # the readings handled now: as the bridge, answer only the newest
         while inbox and inbox[0][0] <= t:
-            _, taken, msg = inbox.pop(0)
+            batch.append(inbox.pop(0))
+        for k, (_, taken, msg) in enumerate(batch):
             e = est.update(msg)
             found = supervisor.on_status(t, msg, e)
             if found is not None and not latch:
                 latch = found.text
+            if k < len(batch) - 1:
+                continue
             age = t - taken
             # the age counts up to one period, as in SerialEventStepper (a reading handled later was held up)
             stamp, ahead = (t, 0.0) if stamp_mode == "arrival" else (taken, min(age, period) + delay_s + 0.5 * jitter_s)
@@ -160,7 +179,7 @@ def run_delayed_circle(rate_hz: float, delay_s: float, jitter_s: float = 0.0, co
                 seq += 1
         if fw.state != P.DriverState.ENABLED:
             break
-        t = min([fw.next_status_s, *(p[0] for p in pending[:1]), *(m[0] for m in inbox[:1])])
+        t = min([max(next_poll, fw.next_status_s), *(p[0] for p in pending[:1]), *(m[0] for m in inbox[:1])])
     last_event = fw.events[-1] if fw.events else ""
     fault = "" if fw.state == P.DriverState.ENABLED else f"drivers {fw.state.name}: {last_event}"
     if latch:
@@ -182,6 +201,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stall-ms", type=float, default=0.0, metavar="MS",
                         help="the host stalls this long every 0.37 s (default 0: never); adds a row with the "
                              "readings stamped on arrival (the bridge before its driver clock)")
+    parser.add_argument("--board-late-ms", type=float, default=0.0, metavar="MS",
+                        help=f"the emulated boards' process runs up to this late for {BOARD_LATE_FRACTION:.0%} of "
+                             "their statuses, seeded (default 0: on time)")
     parser.add_argument("--full", action="store_true", help="the whole circle (default: the short one)")
     args = parser.parse_args(argv)
     stall = args.stall_ms * 1e-3
@@ -189,6 +211,9 @@ def main(argv: list[str] | None = None) -> int:
           "time; true tool error at each STATUS")
     if stall > 0.0:
         print(f"  the host stalls {args.stall_ms:g} ms every {STALL_PERIOD_S:g} s")
+    if args.board_late_ms > 0.0:
+        print(f"  the boards' process runs up to {args.board_late_ms:g} ms late for {BOARD_LATE_FRACTION:.0%} of "
+              "their statuses")
     for rate in args.rates:
         for d in args.delays_ms:
             variants = [("arrival", False)] if stall > 0.0 else []
@@ -196,9 +221,10 @@ def main(argv: list[str] | None = None) -> int:
             for stamps, comp in variants:
                 run = run_delayed_circle(rate, d * 1e-3, args.jitter_ms * 1e-3 if d > 0.0 else 0.0, comp,
                                          short=not args.full, stamp_mode=stamps, stall_s=stall,
-                                         stall_period_s=STALL_PERIOD_S)
+                                         stall_period_s=STALL_PERIOD_S, board_late_s=args.board_late_ms * 1e-3)
                 print(f"  {stamps:<7} " + run.summary(), flush=True)
     return 0
 
 
-__all__ = ["SETPOINT_CHUNK", "SETPOINT_LEAD_S", "STALL_PERIOD_S", "DelayRun", "main", "run_delayed_circle"]
+__all__ = ["BOARD_LATE_FRACTION", "SETPOINT_CHUNK", "SETPOINT_LEAD_S", "STALL_PERIOD_S", "DelayRun", "main",
+           "run_delayed_circle"]

@@ -42,10 +42,25 @@ def test_delay_costs_tracking_and_the_compensation_gets_it_back() -> None:
     assert "compensated" in comp.summary() and "RMS" in comp.summary()
 
 
+def test_late_boards_neither_latch_the_encoder_check_nor_lose_the_circle() -> None:
+    """The boards' process scheduled up to 8 ms late for 30 % of the statuses (seeded; a starved
+    emulator: the statuses held up go out at once, the bridge answers the newest), 250 Hz,
+    compensated. Before the emulator integrated the current with the physics' quadrature, sent the
+    held-up statuses and the observer took the real intervals, this latched a false "encoder
+    mismatch" (and the fixed-period observer alone made 19.9 mm RMS). Bound: the lag that 8 ms
+    carries at the circle's 0.157 m/s, 1.26 mm, halved (the lateness is mostly smaller and the
+    look-ahead counts it); measured 0.13 mm."""
+    run = run_delayed_circle(250.0, 0.0015, 0.0005, compensate=True, seed=1, board_late_s=0.008)
+    assert not run.fault, run.fault
+    assert run.error_m.size == 750
+    assert _rms_mm(run.error_m) < 0.5 * 0.157 * 8.0
+
+
 @pytest.mark.parametrize(("kw", "match"), [
     ({"rate_hz": 5000.0, "delay_s": 0.0}, "rate must be 50..2000 Hz"),
     ({"rate_hz": 250.0, "delay_s": -1e-3}, "delay_s must be finite and >= 0 s, got -0.001"),
     ({"rate_hz": 250.0, "delay_s": 0.0, "jitter_s": math.nan}, "jitter_s must be finite"),
+    ({"rate_hz": 250.0, "delay_s": 0.0, "board_late_s": -1.0}, "board_late_s must be finite and >= 0 s"),
 ])
 def test_bad_settings_are_refused(kw: dict[str, float], match: str) -> None:
     with pytest.raises(ParameterError, match=match):
