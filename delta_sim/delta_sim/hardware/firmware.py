@@ -46,8 +46,8 @@ HOLD_INTEGRAL_LIMIT_RAD_S = 0.5
 #: Longest physics step, s: a longer gap between two calls (a stalled caller) is integrated as
 #: this much (the clock moves on regardless).
 MAX_PHYSICS_GAP_S = 0.5
-#: Most STATUS frames sent at once after a stalled caller (the older ones due are lost): 64 x 35
-#: bytes stay within a pseudo-terminal's buffer.
+#: Most STATUS frames sent at once after a stalled caller (the older ones due are lost): 64 x 49
+#: bytes on the wire, 3.1 KB, under the 4 KB a pseudo-terminal's line discipline buffers.
 MAX_BUNCH = 64
 #: UNDER_VOLTAGE is set while the supply is below this fraction of the motors' nominal supply.
 UNDER_VOLTAGE_FRACTION = 0.8
