@@ -185,7 +185,12 @@ class ControlLoop:
           up to a period, which measured 3x worse on the emulated drivers than the jitter it
           removes); earlier readings (a stream faster than the control rate) are not stepped;
         * periods whose reading was lost are stepped first, with angles interpolated between the
-          two readings around them, so the controller's filters see the time that passed;
+          two readings around them, so the controller's filters see the time that passed -- except
+          for a controller that :attr:`~delta_control.controllers.base.Controller.spans_intervals`
+          (computed torque, MPC: their observer takes the real interval), stepped once on the
+          reading: a loop that fell behind (readings superseded in a burst) would otherwise pay one
+          step per lost period for each answer and fall further behind (measured: 6.3 ms of compute
+          per reading at 1 kHz on the emulated drivers);
         * a gap longer than ``gap_reset_s`` resets the controller (its state is stale);
         * ``lookahead_s`` (s, >= 0): the command will take effect that long after the reading was
           taken (a real-time loop's delay). A controller that predicts
@@ -207,6 +212,9 @@ class ControlLoop:
             self._next = t_dev
         elif t_dev < self._next - 0.5 * dt:
             return None  # too early for the next period (a stream faster than the control rate)
+        elif self.controller.spans_intervals:  # one step spans the time since the last one
+            while self._next + 0.5 * dt <= t_dev:
+                self._next += dt
         else:
             t_last, q_last = self._prev
             while self._next + 0.5 * dt <= t_dev:  # periods whose reading was lost: interpolate

@@ -137,6 +137,18 @@ def test_missed_readings_are_stepped_with_interpolated_angles_and_early_ones_ski
     assert np.all(np.diff(step_times) >= 0.5 * DT - 1e-12)
 
 
+def test_a_controller_that_spans_intervals_is_stepped_once_after_lost_readings() -> None:
+    """Computed torque's observer takes the real interval: readings 3 and 4 lost, it is stepped
+    on reading 5 alone (pdg above gets the interpolated periods), and the grid goes on from there."""
+    loop = make_control_loop(_params("ctc"))
+    assert loop.controller.spans_intervals
+    _stream(loop, 2.0)
+    seen = _spy(loop)
+    _feed(loop, np.array([0.0, 1.0, 2.0, 5.0, 6.0]) * DT)
+    np.testing.assert_allclose([t for t, _ in seen], np.array([0.0, 1.0, 2.0, 5.0, 6.0]) * DT, atol=1e-15)
+    assert loop.steps == 5 and loop.resets == 0
+
+
 def test_lookahead_steps_a_predicting_controller_for_the_later_instant() -> None:
     """``lookahead_s``: ctc (it predicts) gets the reference for stamp + look-ahead and the
     look-ahead itself; pdg (it does not) gets the reference at the stamp, and its look-ahead stays 0.

@@ -88,6 +88,9 @@ class Controller(ABC):
     output_limit: FloatArray
     #: the controller can act for a later instant than its measurement (:attr:`lookahead_s`)
     predicts: bool = False
+    #: its state estimate spans the real time between two steps (the ``t`` of :meth:`step`): a
+    #: loop that lost readings steps it once on the next one, not once per lost period
+    spans_intervals: bool = False
     #: how long after the measurement the command takes effect, s (a real-time loop's
     #: measurement-to-actuation delay; 0 in simulation). A controller that :attr:`predicts` steps
     #: its law on its state estimate carried forward by this much; the caller then gives it the

@@ -108,6 +108,7 @@ class ComputedTorqueController(Controller):
         return Command(tau, "torque", sat)
 
     predicts = True
+    spans_intervals = True
 
     def prepare(self) -> None:
         """``M_hat`` and ``h_hat`` at the observer's prediction for the next step (one period plus the

@@ -37,7 +37,7 @@ import math
 import numpy as np
 
 from delta_control.controllers.base import Command, CommandKind, Controller, JointMeasurement, measured_position
-from delta_control.controllers.observer import ExtendedStateObserver
+from delta_control.controllers.observer import PERIOD_ROUNDING, ExtendedStateObserver
 from delta_control.reference import ReferenceSample
 from delta_description import Robot
 from delta_description.validation import FloatArray
@@ -67,6 +67,7 @@ class TorqueToVoltage(Controller):
         self.inner = inner
         self.dt = inner.dt
         self.predicts = inner.predicts
+        self.spans_intervals = inner.spans_intervals
         self.motor = DCMotor.from_actuator(robot.actuator)
         m = self.motor
         self.output_limit = np.full(3, m.supply_voltage_v)
@@ -91,6 +92,7 @@ class TorqueToVoltage(Controller):
         self.inner.reset()
         self._observer.reset()
         self._omega_prev: FloatArray | None = None
+        self._t_prev: float | None = None
         self._lookahead_mean = 0.0
         #: the deadbeat current law is on (off while the look-ahead is too long for it)
         self.deadbeat = True
@@ -111,8 +113,13 @@ class TorqueToVoltage(Controller):
         omega = self._omega(measurement)
         # The speed changes within the period: damping is taken at its end (where the deadbeat
         # current lands), the back-EMF at its middle (it acts over the whole period).
-        accel = np.zeros(3) if self._omega_prev is None else (omega - self._omega_prev) / self.dt
-        self._omega_prev = omega
+        # over the real interval since the last step (a longer one after lost readings); the period
+        # where they differ by rounding only, or the times do not advance
+        h = self.dt if self._t_prev is None else t - self._t_prev
+        if not h > 0.0 or abs(h - self.dt) <= PERIOD_ROUNDING * self.dt:
+            h = self.dt
+        accel = np.zeros(3) if self._omega_prev is None else (omega - self._omega_prev) / h
+        self._omega_prev, self._t_prev = omega, t
         i_star = (cmd.value + self._bn * (omega + accel * self.dt)) / self._nk
         emf = self._emf * (omega + 0.5 * accel * self.dt)
         current = getattr(measurement, "current_a", None)

@@ -79,6 +79,7 @@ class MPCController(Controller):
     """
 
     kind: CommandKind = "torque"
+    spans_intervals = True  # its observer takes the step times
     _solver: Any
 
     def __init__(self, model: ControllerModel, dt: float, horizon: int = 20, stride: int = 5,
