@@ -168,12 +168,7 @@ class LeanSpin:
         if self.spinner is None or key != self._nodes:
             self.spinner, self._nodes, self.next_pass = LeanSpinner(self.executor, nodes), key, 0.0
             self.spinner.refresh()
-        now = time.monotonic()
-        if now >= self.next_pass:
-            self.spinner.housekeeping()
-            self.spinner.refresh()
-            self.next_pass = now + self.spinner.housekeeping_period_s
-        self.spinner.wait(max(0.0, min(self.next_pass, now + timeout_s) - now))
+        self.next_pass = self.spinner.spin_once(time.monotonic(), self.next_pass, timeout_s)
         self.signals.check()
 
     def __call__(self, seconds: float) -> None:

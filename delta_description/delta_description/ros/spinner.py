@@ -43,6 +43,7 @@ mutually exclusive group holds anyway; reentrant groups lose nothing in one thre
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Sequence
@@ -244,14 +245,15 @@ class LeanSpinner:
             ran += 1
         return ran
 
-    def spin_once(self, now_s: float, next_housekeeping_s: float) -> float:
+    def spin_once(self, now_s: float, next_housekeeping_s: float, timeout_s: float = math.inf) -> float:
         """One turn at monotonic time ``now_s``: an executor pass if one is due, then wait for and
-        handle the nodes' entities until the next one. Returns the time of the next pass."""
+        handle the nodes' entities until the next one (or for at most ``timeout_s``). Returns the
+        time of the next pass."""
         if now_s >= next_housekeeping_s:
             self.housekeeping()
             self.refresh()
             next_housekeeping_s = now_s + self.housekeeping_period_s
-        self.wait(max(0.0, next_housekeeping_s - now_s))
+        self.wait(max(0.0, min(next_housekeeping_s, now_s + timeout_s) - now_s))
         return next_housekeeping_s
 
     def spin(self) -> None:
