@@ -29,6 +29,9 @@ HELP = "start the suite on the serial motor drivers (real robot or delta driver-
 #: the emulator (~75 % of a core) and the plant node (~95 %, its serial I/O thread ~73 %) fill the
 #: two cores: `delta bench ros --only hw --hw-rate 1000` failed in both trees of session 6 (the
 #: emulated drivers latched an encoder-mismatch fault; the trajectory node did not answer in 10 s).
+#: Session 7 (a starved loop no longer latches or falls behind): 1 kHz ran its three circles at
+#: 0.034-0.067 mm RMS (one within every target) with the emulator at ~0.9 core and the plant node
+#: at ~0.8: 250 Hz stays the default until a slow hour shows 1 kHz holding on these two cores.
 #: Real driver boards take the emulator's share off the host.
 IN_LOOP_RATE_HZ = 250.0
 #: ... and with ``--controller-node`` (the loop closed over DDS), Hz.
