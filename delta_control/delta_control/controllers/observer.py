@@ -15,7 +15,9 @@ error, quantization, ...), rad/s^2. Discretized exactly at ``dt`` (state
     x[k+1] = F x[k] + G a_model[k],   F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]],
     G = [dt^2/2, dt, 0],              y[k] = theta_measured[k]
 
-as a current (filtered) estimator: predict, then correct with ``L (y - theta_predicted)``.
+as a current (filtered) estimator: predict, then correct with ``L (y - theta_predicted)``. Given the
+readings' times, ``dt`` is the real interval since the last one (a jittery stream), with ``L``
+placed for it (:meth:`ExtendedStateObserver.update`).
 ``L`` puts all three poles of ``(I - L H) F`` at ``z = exp(-bandwidth dt)`` (Ackermann's
 formula on the dual system), so one parameter, the bandwidth in rad/s, sets the trade-off
 between noise (quantization) and lag. The estimate ``d_hat`` is subtracted from the
