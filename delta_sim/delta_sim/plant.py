@@ -258,8 +258,8 @@ class DeltaPlant(JointBackend):
         step, the weights its state update gives the current's rate and the angle's, so the
         armature equation holds over the step to rounding, ``L (i1 - i0) = u dt - R q - N K
         (theta1 - theta0)``. A driver firmware's period-mean current is this over the period's
-        length (an endpoint average misses the current's rise within a step: the back-EMF speed
-        estimated from it was off by ~1 rad/s for 4-8 ms periods)."""
+        length (an endpoint average misses the current's rise within a step: up to 0.028 V s over
+        8 ms, ~0.6 rad/s of the back-EMF speed estimated from it)."""
         return self._charge
 
     def energy(self) -> tuple[float, float]:

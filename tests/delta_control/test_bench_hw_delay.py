@@ -53,7 +53,8 @@ def test_late_boards_neither_latch_the_encoder_check_nor_lose_the_circle() -> No
     run = run_delayed_circle(250.0, 0.0015, 0.0005, compensate=True, seed=1, board_late_s=0.008)
     assert not run.fault, run.fault
     assert run.error_m.size == 750
-    assert _rms_mm(run.error_m) < 0.5 * 0.157 * 8.0
+    circle_speed_m_s, lateness_ms = 0.157, 8.0  # the thesis circle's tool speed; the boards' worst lateness
+    assert _rms_mm(run.error_m) < 0.5 * circle_speed_m_s * lateness_ms  # (m/s x ms = mm)
 
 
 @pytest.mark.parametrize(("kw", "match"), [

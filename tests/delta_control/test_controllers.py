@@ -86,6 +86,8 @@ def test_observer_takes_the_interval_of_a_jittery_stream() -> None:
         _, w_timed, _ = timed.update(q, float(t))
         _, w_untimed, _ = untimed.update(q)
     t_end = float(times[-1])
+    # (poles at exp(-200 h), h ~ 1 ms: after 1 s the start-up error is ~e^-200 of itself and the
+    # transition is exact for this motion, so only rounding of ~1 rad/s terms over 1000 updates is left)
     np.testing.assert_allclose(w_timed, v0 + a * t_end, atol=1e-9)
     assert float(np.max(np.abs(w_untimed - (v0 + a * t_end)))) > 1e-2
     regular, plain = ExtendedStateObserver(dt, 200.0), ExtendedStateObserver(dt, 200.0)

@@ -145,6 +145,7 @@ def test_a_controller_that_spans_intervals_is_stepped_once_after_lost_readings()
     _stream(loop, 2.0)
     seen = _spy(loop)
     _feed(loop, np.array([0.0, 1.0, 2.0, 5.0, 6.0]) * DT)
+    # (the steps get the readings' own times: equal to those fed, to the rounding of k * DT)
     np.testing.assert_allclose([t for t, _ in seen], np.array([0.0, 1.0, 2.0, 5.0, 6.0]) * DT, atol=1e-15)
     assert loop.steps == 5 and loop.resets == 0
 

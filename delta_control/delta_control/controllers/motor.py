@@ -37,7 +37,7 @@ import math
 import numpy as np
 
 from delta_control.controllers.base import Command, CommandKind, Controller, JointMeasurement, measured_position
-from delta_control.controllers.observer import PERIOD_ROUNDING, ExtendedStateObserver
+from delta_control.controllers.observer import ExtendedStateObserver, step_interval
 from delta_control.reference import ReferenceSample
 from delta_description import Robot
 from delta_description.validation import FloatArray
@@ -113,11 +113,7 @@ class TorqueToVoltage(Controller):
         omega = self._omega(measurement)
         # The speed changes within the period: damping is taken at its end (where the deadbeat
         # current lands), the back-EMF at its middle (it acts over the whole period).
-        # over the real interval since the last step (a longer one after lost readings); the period
-        # where they differ by rounding only, or the times do not advance
-        h = self.dt if self._t_prev is None else t - self._t_prev
-        if not h > 0.0 or abs(h - self.dt) <= PERIOD_ROUNDING * self.dt:
-            h = self.dt
+        h = step_interval(t, self._t_prev, self.dt)  # the real interval (longer after lost readings)
         accel = np.zeros(3) if self._omega_prev is None else (omega - self._omega_prev) / h
         self._omega_prev, self._t_prev = omega, t
         i_star = (cmd.value + self._bn * (omega + accel * self.dt)) / self._nk

@@ -41,6 +41,18 @@ MIN_INTERVAL_FRACTION = 0.25
 MAX_INTERVAL_FRACTION = 4.0
 
 
+def step_interval(t: float | None, last: float | None, dt: float) -> float:
+    """The time a step at ``t`` spans since the one at ``last`` (s): that interval, or the period
+    ``dt`` where a time is not given, the times do not advance, or the two differ by rounding only
+    (:data:`PERIOD_ROUNDING`: a regular stream is stepped as without times, bit for bit)."""
+    if t is None or last is None:
+        return dt
+    h = float(t) - last
+    if not (math.isfinite(h) and h > 0.0) or abs(h - dt) <= PERIOD_ROUNDING * dt:
+        return dt
+    return h
+
+
 def observer_gain(bandwidth_rad_s: float, dt: float) -> FloatArray:
     """Current-estimator gain L (3,) placing the poles of (I - L H) F at exp(-bandwidth dt)."""
     w = positive(bandwidth_rad_s, "bandwidth_rad_s")
@@ -82,21 +94,14 @@ class ExtendedStateObserver:
         self._t: float | None = None  # time of the last update, s (when given)
 
     def _interval(self, t: float | None) -> tuple[float, FloatArray]:
-        """The step and the gain for an update at ``t``: the time since the last update, with the
-        gain placed for it (for the nearest 1 % of the period, within [:data:`MIN_INTERVAL_FRACTION`,
-        :data:`MAX_INTERVAL_FRACTION`] periods, cached); the period ``dt`` itself where the two
-        differ by rounding only (:data:`PERIOD_ROUNDING`: a regular stream is updated as without
-        times, bit for bit), where ``t`` is not given or not after the last update. Taking every
-        interval as the period misplaced the motion of a late reading in the disturbance estimate
-        (scripted, emulated boards polled up to 2 ms late at 250 Hz: circle RMS 1.6 mm, 0.034 mm
-        with the intervals)."""
+        """The step and the gain for an update at ``t``: the time since the last update
+        (:func:`step_interval`), with the gain placed for it (for the nearest 1 % of the period,
+        within [:data:`MIN_INTERVAL_FRACTION`, :data:`MAX_INTERVAL_FRACTION`] periods, cached; the
+        period's own gain at 100 %). Taking every interval as the period misplaced the motion of a
+        late reading in the disturbance estimate (scripted, emulated boards polled up to 2 ms late
+        at 250 Hz: circle RMS 1.6 mm, 0.034 mm with the intervals)."""
         last, self._t = self._t, t
-        if t is None or last is None:
-            return self.dt, self.gain
-        h = float(t) - last
-        # (not after the last reading, or the period to rounding: the fixed-period update)
-        if not (math.isfinite(h) and h > 0.0) or abs(h - self.dt) <= PERIOD_ROUNDING * self.dt:
-            return self.dt, self.gain
+        h = step_interval(t, last, self.dt)
         clamped = min(max(h, MIN_INTERVAL_FRACTION * self.dt), MAX_INTERVAL_FRACTION * self.dt)
         k = round(clamped / self.dt * 100)
         if k == 100:
@@ -171,4 +176,4 @@ class ExtendedStateObserver:
 
 
 __all__ = ["MAX_INTERVAL_FRACTION", "MIN_INTERVAL_FRACTION", "PERIOD_ROUNDING", "ExtendedStateObserver",
-           "observer_gain"]
+           "observer_gain", "step_interval"]

@@ -173,8 +173,12 @@ def _referenced(mode: str = "torque", **config: object) -> Bench:
     return bench
 
 
-def _pd(b: SerialDriverBackend) -> Callable[[JointSample, float], None]:
-    def listener(sample: JointSample, recv_s: float) -> None:  # the in-loop controller's part
+def _pd(b: SerialDriverBackend, seen: Callable[[JointSample, float], None] | None = None
+        ) -> Callable[[JointSample, float], None]:
+    """The in-loop controller's part: a PD command for each reading (``seen`` is told of each first)."""
+    def listener(sample: JointSample, recv_s: float) -> None:
+        if seen is not None:
+            seen(sample, recv_s)
         b.send(20.0 * (np.array(START) - sample.position_rad) - 1.0 * np.asarray(sample.velocity_rad_s))
     return listener
 
@@ -187,13 +191,7 @@ def test_statuses_read_at_once_are_answered_once_for_the_newest() -> None:
     b = bench.bridge
     b.release()
     seen: list[float] = []
-    pd = _pd(b)
-
-    def listener(sample: JointSample, recv_s: float) -> None:
-        seen.append(sample.time_s)
-        pd(sample, recv_s)
-
-    b.set_listener(listener)
+    b.set_listener(_pd(b, lambda sample, _recv_s: seen.append(sample.time_s)))
     bench.run(0.1)
     n_seen, n_status, sent = len(seen), b.status_count, b.commands_sent
     burst, times = b"", []
@@ -256,13 +254,7 @@ def test_silent_drivers_stop_commanding_without_waking_the_listener_then_recover
     b = bench.bridge
     b.release()
     calls: list[float] = []
-    pd = _pd(b)
-
-    def listener(sample: JointSample, recv_s: float) -> None:
-        calls.append(recv_s)
-        pd(sample, recv_s)
-
-    b.set_listener(listener)
+    b.set_listener(_pd(b, lambda _sample, recv_s: calls.append(recv_s)))
     bench.run(0.2)
     bench.fw.set_silent(True)
     last = b.last_status_time_s

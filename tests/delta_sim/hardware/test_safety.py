@@ -86,6 +86,7 @@ def test_frozen_encoder_trips_when_the_filter_says() -> None:
         e, latch = feed(sup, est, status(k, current_ma=(1000, 0, 0), duty=(duty, 0, 0)), k * T)
         assert e.emf_velocity_rad_s is not None
         w_emf = float(e.emf_velocity_rad_s[0])
+        # (the filter's recursion against its closed form: rounding over at most 100 steps)
         np.testing.assert_allclose(sup.mismatch_rad_s[0], w_emf * (1.0 - (1.0 - a) ** (k - 1)), rtol=1e-12)
         if latch is not None:
             tripped_at = k
