@@ -56,12 +56,13 @@ class DeltaProcess:
             if self._echo is not None:
                 self._echo(line)
 
-    def wait_for(self, pattern: str, timeout_s: float) -> re.Match[str] | None:
-        """The first output line matching the regular expression ``pattern``, waiting up to
-        ``timeout_s``; ``None`` if it did not come (or the process ended first)."""
+    def wait_for(self, pattern: str, timeout_s: float, start: int = 0) -> re.Match[str] | None:
+        """The first output line from line ``start`` on (``len(lines)`` before an event: a line the
+        event causes, not an earlier one alike) matching the regular expression ``pattern``,
+        waiting up to ``timeout_s``; ``None`` if it did not come (or the process ended first)."""
         rx = re.compile(pattern)
         end = time.monotonic() + timeout_s
-        seen = 0
+        seen = start
         while True:
             lines = self.lines
             for line in lines[seen:]:
@@ -75,9 +76,9 @@ class DeltaProcess:
                 return None
             time.sleep(0.05)
 
-    def expect(self, pattern: str, timeout_s: float) -> re.Match[str]:
+    def expect(self, pattern: str, timeout_s: float, start: int = 0) -> re.Match[str]:
         """As :meth:`wait_for`, but raise ``DeltaError`` (with the output's tail) if it did not come."""
-        m = self.wait_for(pattern, timeout_s)
+        m = self.wait_for(pattern, timeout_s, start)
         if m is None:
             from delta_description.errors import DeltaError
 

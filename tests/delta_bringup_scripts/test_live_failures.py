@@ -144,8 +144,9 @@ def test_controller_down_refuses_motions_and_signals_end_commands(ros_env: dict[
         assert any("is longer than the longest move, 60 s" in s for s in rejected), rejected
 
         # The controller crashes: simulated time stops; every motion is refused with the reason.
+        before = len(sim.lines)  # (a busy moment earlier may have logged a stall and its end)
         os.kill(pids["controller_node"], signal.SIGKILL)
-        sim.expect("the control loop stopped: simulated time has stood still", 15.0)
+        sim.expect("the control loop stopped: simulated time has stood still", 15.0, start=before)
         t0 = time.monotonic()
         commands = [["target", "0", "0", "-0.7"], ["circle"], ["home"], ["pick-place"]]
         procs = [subprocess.Popen([delta_executable(), *c], env=ros_env, stdout=subprocess.PIPE,

@@ -183,9 +183,10 @@ def test_sim_target_refusal_crash_and_shutdown(ros_env: dict[str, str], probe: P
         assert np.ptp(ee, axis=0).max() < 1e-4  # and holding there (encoder resolution)
 
         # A crashed controller is noticed; the plant holds (simulated time stops).
+        before = len(sim.lines)
         os.kill(pids["controller_node"], signal.SIGKILL)
-        sim.expect("controller silent", 10.0)
-        sim.expect(re.escape("controller_node (pid"), 10.0)
+        sim.expect("controller silent", 10.0, start=before)
+        sim.expect(re.escape("controller_node (pid"), 10.0, start=before)
         assert _alive(pids["plant_node"]) and _alive(pids["trajectory_node"])
     finally:
         code = sim.stop(signal.SIGTERM)
