@@ -97,6 +97,25 @@ def test_observer_takes_the_interval_of_a_jittery_stream() -> None:
         np.testing.assert_array_equal(regular.update(q, t)[1], plain.update(q)[1])
 
 
+def test_observer_is_stable_over_readings_several_periods_apart() -> None:
+    """A loop that fell behind steps its controller once on a reading 5-10 periods after the last
+    (250 Hz, the computed-torque observer's 200 rad/s; the loop resets after 10). Started at rest
+    on a moving joint, the estimate still converges: the gain is placed for each interval, so the
+    poles are at most 0.07 there (the gain of a shorter interval put one at 1.3-4.3 and the estimate
+    diverged). After 40 updates the start-up error (~1 rad/s) is below 0.07^40 of itself: only
+    rounding is left."""
+    dt = 0.004
+    rng = np.random.default_rng(11)
+    obs = ExtendedStateObserver(dt, 200.0)
+    q0, v0 = np.array([0.3, 0.5, 0.7]), np.array([1.0, -0.8, 0.4])
+    t = 0.0
+    for _ in range(40):
+        _, w, d = obs.update(q0 + v0 * t, t)
+        t += dt * int(rng.integers(5, 11))
+    np.testing.assert_allclose(w, v0, atol=1e-9)
+    np.testing.assert_allclose(d, 0.0, atol=1e-7)  # (rad/s^2: the rounding above over ~10 ms)
+
+
 def test_ctc_torque_is_model_inverse_and_saturates(thesis_robot: Robot) -> None:
     model = ControllerModel(thesis_robot)
     ctc = ComputedTorqueController(model, 1e-3)

@@ -148,7 +148,8 @@ class ComputedTorqueController(Controller):
         cmd = self.apply(theta, omega, v, m, h)
         if np.any(self.ki > 0.0):
             pushing = cmd.saturated & (np.sign(e) == np.sign(v))
-            self._integral = np.where(pushing, self._integral, self._integral + self.dt * e)
+            span = self.observer.last_interval_s  # the time this step spans (longer after lost readings)
+            self._integral = np.where(pushing, self._integral, self._integral + span * e)
         return cmd
 
 

@@ -36,9 +36,12 @@ from delta_description.validation import FloatArray, positive
 
 #: An interval within this fraction of the period is the period (the rounding of the times).
 PERIOD_ROUNDING = 1e-9
-#: The intervals the gain is placed for, in periods (a longer gap: the caller resets the controller).
+#: The shortest interval the gain is placed for, in periods (a shorter one takes this one's gain:
+#: still stable, the poles stay inside the unit circle).
 MIN_INTERVAL_FRACTION = 0.25
-MAX_INTERVAL_FRACTION = 4.0
+#: Gains for intervals up to this many periods are cached (a longer one is computed for itself; a
+#: control loop resets its controller after a gap well below this).
+MAX_CACHED_INTERVAL_PERIODS = 64.0
 
 
 def step_interval(t: float | None, last: float | None, dt: float) -> float:
@@ -92,23 +95,30 @@ class ExtendedStateObserver:
         self._x: FloatArray | None = None  # (3, 3): rows theta, omega, d; columns joints
         self._pending = np.zeros(3)
         self._t: float | None = None  # time of the last update, s (when given)
+        #: the interval the last update spanned, s (the period when not given times)
+        self.last_interval_s = self.dt
 
     def _interval(self, t: float | None) -> tuple[float, FloatArray]:
         """The step and the gain for an update at ``t``: the time since the last update
-        (:func:`step_interval`), with the gain placed for it (for the nearest 1 % of the period,
-        within [:data:`MIN_INTERVAL_FRACTION`, :data:`MAX_INTERVAL_FRACTION`] periods, cached; the
-        period's own gain at 100 %). Taking every interval as the period misplaced the motion of a
-        late reading in the disturbance estimate (scripted, emulated boards polled up to 2 ms late
-        at 250 Hz: circle RMS 1.6 mm, 0.034 mm with the intervals)."""
+        (:func:`step_interval`), with the gain placed for it, for the nearest 1 % of the period (no
+        shorter than :data:`MIN_INTERVAL_FRACTION` periods; cached up to
+        :data:`MAX_CACHED_INTERVAL_PERIODS`; the period's own gain at 100 %). Taking every interval
+        as the period misplaced the motion of a late reading in the disturbance estimate (scripted,
+        emulated boards polled up to 2 ms late at 250 Hz: circle RMS 1.6 mm, 0.034 mm with the
+        intervals). The gain must be placed for the interval it is used over: a gain placed for a
+        shorter one is unstable there (the 4-period gain, bandwidth 200 rad/s at 250 Hz: error x1.3
+        per update over 6 periods, x4.3 over 10; with the gain for the interval, 0.07 or less)."""
         last, self._t = self._t, t
         h = step_interval(t, last, self.dt)
-        clamped = min(max(h, MIN_INTERVAL_FRACTION * self.dt), MAX_INTERVAL_FRACTION * self.dt)
-        k = round(clamped / self.dt * 100)
+        self.last_interval_s = h
+        k = round(max(h, MIN_INTERVAL_FRACTION * self.dt) / self.dt * 100)
         if k == 100:
             return h, self.gain
         gain = self._gains.get(k)
         if gain is None:
-            gain = self._gains[k] = self._gain_for(k * self.dt / 100)
+            gain = self._gain_for(k * self.dt / 100)
+            if k <= MAX_CACHED_INTERVAL_PERIODS * 100:
+                self._gains[k] = gain
         return h, gain
 
     def _gain_for(self, h: float) -> FloatArray:
@@ -175,5 +185,5 @@ class ExtendedStateObserver:
             self._x[2] = d
 
 
-__all__ = ["MAX_INTERVAL_FRACTION", "MIN_INTERVAL_FRACTION", "PERIOD_ROUNDING", "ExtendedStateObserver",
+__all__ = ["MAX_CACHED_INTERVAL_PERIODS", "MIN_INTERVAL_FRACTION", "PERIOD_ROUNDING", "ExtendedStateObserver",
            "observer_gain", "step_interval"]
