@@ -8,6 +8,7 @@ never share one) with discovery on localhost: every child process a test starts 
 from __future__ import annotations
 
 import os
+import signal
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -15,6 +16,16 @@ import pytest
 
 from delta_bringup_scripts.ros_env import allocate_domain_id, ros_environment
 from delta_description import PACKAGED_ROBOTS, Robot, load_robot
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Children start with SIGINT at its default, as from a terminal, even when the suite itself
+    was started with SIGINT ignored (a background job of a non-interactive shell, e.g. ``make test
+    &`` in a script): the tests send SIGINT to the processes they start and check that it ends them
+    cleanly, while a program given SIGINT ignored keeps it ignored (the Unix convention
+    ``DeferredSignals.install`` follows). A handled signal is reset to its default on exec."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session", autouse=True)
