@@ -24,16 +24,14 @@ if TYPE_CHECKING:
 
 HELP = "start the suite on the serial motor drivers (real robot or delta driver-emulator) instead of the plant"
 #: Default control rate with the controller in the bridge's loop, Hz. With readings stamped when the
-#: boards took them and the delay compensated, the loop itself tracks the circle better at 1 kHz
-#: than at 250 Hz on the 2-core VM (docs/benchmarks.md, "2026-12-15, session 5: hw"), but at 1 kHz
-#: the emulator (~75 % of a core) and the plant node (~95 %, its serial I/O thread ~73 %) fill the
-#: two cores: `delta bench ros --only hw --hw-rate 1000` failed in both trees of session 6 (the
-#: emulated drivers latched an encoder-mismatch fault; the trajectory node did not answer in 10 s).
-#: Session 7 (a starved loop no longer latches or falls behind): 1 kHz ran its three circles at
-#: 0.034-0.067 mm RMS (one within every target) with the emulator at ~0.9 core and the plant node
-#: at ~0.8: 250 Hz stays the default until a slow hour shows 1 kHz holding on these two cores.
-#: Real driver boards take the emulator's share off the host.
-IN_LOOP_RATE_HZ = 250.0
+#: boards took them and the delay compensated, the loop tracks the circle better at 1 kHz than at
+#: 250 Hz (docs/benchmarks.md, "2026-12-25, session 10": RMS 0.026-0.035 mm against 0.035-0.048 mm
+#: quiet; 0.026-0.039 mm against 0.078-0.087 mm with one or two busy processes beside it). At 1 kHz
+#: the emulator (~0.65-0.85 of a core) and the plant node (~0.7-0.8) take most of the 2 cores: the
+#: bridge's DDS threads run at SCHED_FIFO just below its loop (plant_node.DDS_PRIORITY_BELOW), which
+#: is what keeps a starved normal thread from stalling the loop. Real driver boards take the
+#: emulator's share off the host. 1 kHz needs 921 600 baud (SerialConfig checks the line).
+IN_LOOP_RATE_HZ = 1000.0
 #: ... and with ``--controller-node`` (the loop closed over DDS), Hz.
 CONTROLLER_NODE_RATE_HZ = 250.0
 
@@ -62,9 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "limit)")
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
                         help=f"status/command exchange rate = control rate (default {IN_LOOP_RATE_HZ:g}, "
-                             f"{CONTROLLER_NODE_RATE_HZ:g} with --controller-node; 1000 tracks better with the "
-                             "in-loop controller, but the trajectory node's planning at that rate does not always "
-                             "keep up on a loaded 2-core machine yet: docs/benchmarks.md, hw)")
+                             f"{CONTROLLER_NODE_RATE_HZ:g} with --controller-node, whose loop closes over DDS; the "
+                             "line must carry it: 1 kHz needs --baud >= 490000; docs/benchmarks.md, hw)")
     group = parser.add_argument_group("serial drivers (the plant node's serial.* parameters)")
     add_flags(group, SerialConfig, defaults={"counts_per_rev": "the robot's actuator", "gear_ratio":
                                              "the robot's actuator"})

@@ -12,15 +12,16 @@ from rclpy.node import Node
 from delta_description.errors import DeltaError
 
 
-def apply_realtime_priority(node: Node, priority: int, whole_process: bool = False) -> None:
+def apply_realtime_priority(node: Node, priority: int, whole_process: bool = False,
+                            others_priority: int | None = None) -> None:
     """Put the calling thread (and the threads it starts from now on; with ``whole_process`` every
-    thread of the process) under SCHED_FIFO at ``priority`` when the OS allows
-    (:func:`delta_description.realtime.set_realtime_priority`; 0 = leave it) and log what happened.
-    Nodes call it from their constructor."""
+    thread of the process, at ``others_priority`` if given) under SCHED_FIFO at ``priority`` when
+    the OS allows (:func:`delta_description.realtime.set_realtime_priority`; 0 = leave it) and log
+    what happened. Nodes call it from their constructor."""
     if priority:
         from delta_description.realtime import set_realtime_priority
 
-        node.get_logger().info(f"scheduling: {set_realtime_priority(priority, whole_process)}")
+        node.get_logger().info(f"scheduling: {set_realtime_priority(priority, whole_process, others_priority)}")
 
 
 def make_executor() -> Executor:

@@ -33,7 +33,7 @@ plant_node:
     backend: sim
     serial:
       port: ''
-      baud: 460800
+      baud: 921600
       counts_per_rev: [2048.0, 2048.0, 2048.0]
       gear_ratio: [31.0, 31.0, 31.0]
       direction: [1.0, 1.0, 1.0]

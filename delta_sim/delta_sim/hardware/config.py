@@ -33,6 +33,15 @@ DEACTIVATE_ACTIONS: tuple[str, ...] = ("hold", "brake")
 READING_STAMPS: tuple[str, ...] = ("taken", "arrival")
 
 
+#: Bits on the line per byte with 8N1 framing (start + 8 data + stop).
+BITS_PER_BYTE_8N1 = 10
+
+
+def status_line_bits_per_s(rate_hz: float) -> float:
+    """Line rate the drivers' STATUS stream takes at ``rate_hz`` frames per second, bit/s (8N1):
+    what ``baud`` must carry (docs/serial_protocol.md, "Physical layer and rates")."""
+    return P.encoded_size(P.MsgType.STATUS) * BITS_PER_BYTE_8N1 * float(rate_hz)
+
 
 @dataclass(frozen=True)
 class SerialConfig:
@@ -44,7 +53,8 @@ class SerialConfig:
     """
 
     port: str = setting("", "serial device of the driver boards (e.g. /dev/ttyUSB0)", flag="--port")
-    baud: int = setting(460800, "baud rate (8N1; a pseudo-terminal ignores it)", unit="baud", min=9600,
+    baud: int = setting(921600, "baud rate (8N1; a pseudo-terminal ignores it, but it must carry the STATUS "
+                        "stream of rate_hz: 490 bits per frame)", unit="baud", min=9600,
                         max=12_000_000, flag="--baud")
     rate_hz: float = setting(500.0, "status/command exchange rate asked of the drivers (their status periods "
                              "are 0.5..20 ms)", unit="Hz", min=50.0, max=2000.0, param=None)
@@ -112,6 +122,12 @@ class SerialConfig:
                                  f"{list(self.gear_ratio)} must all be > 0")
         if any(d not in (1.0, -1.0) for d in self.direction):
             raise ParameterError(f"serial: direction = {list(self.direction)} must be +1 or -1 per joint")
+        need = status_line_bits_per_s(self.rate_hz)
+        if need > self.baud:
+            raise ParameterError(
+                f"serial: baud = {self.baud} cannot carry the drivers' STATUS stream at rate_hz = {self.rate_hz:g}: "
+                f"{P.encoded_size(P.MsgType.STATUS)}-byte frames need {need:.0f} bit/s (8N1); raise the baud "
+                f"rate (boards and bridge alike) or lower the rate to <= {self.baud / need * self.rate_hz:.0f} Hz")
 
     @property
     def status_period_s(self) -> float:
@@ -125,4 +141,5 @@ class SerialConfig:
                         current_limit_ma=round(self.current_limit_a * 1e3), max_duty=P.DUTY_SCALE)
 
 
-__all__ = ["DEACTIVATE_ACTIONS", "HOMING_MODES", "READING_STAMPS", "WATCHDOG_ACTIONS", "SerialConfig"]
+__all__ = ["BITS_PER_BYTE_8N1", "DEACTIVATE_ACTIONS", "HOMING_MODES", "READING_STAMPS", "WATCHDOG_ACTIONS",
+           "SerialConfig", "status_line_bits_per_s"]

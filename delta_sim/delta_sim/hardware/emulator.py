@@ -41,7 +41,7 @@ from delta_sim.hardware.pty_link import LinkFaults, PtyLink
 from delta_sim.plant import DeltaPlant
 
 #: Baud rate the driver end opens its pseudo-terminal with (a pty ignores it; a real UART would not).
-DRIVER_BAUD = 460800
+DRIVER_BAUD = 921600
 #: What the firmware thread waits after a read error before trying again, s.
 READ_ERROR_BACKOFF_S = 0.001
 

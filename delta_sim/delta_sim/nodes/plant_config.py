@@ -85,8 +85,8 @@ class PlantNodeConfig:
     setpoint_timeout_s: float = setting(1.0, "in-loop controller: wall time without a set-point before it holds "
                                         "the last set-point's position, s", unit="s", min=0.01, max=600.0)
     realtime_priority: int = setting(0, "run this node's loop under SCHED_FIFO at this priority when the OS allows "
-                                     "(realtime: the executor and serial reader threads; lockstep: every thread, "
-                                     "the DDS ones too); 0 = normal scheduling", min=0, max=99)
+                                     "(realtime: the executor and serial reader threads, the DDS ones 5 below; "
+                                     "lockstep: every thread, the DDS ones too); 0 = normal scheduling", min=0, max=99)
     backend: str = setting("sim", "'sim' (the simulated plant) or 'serial' (the motor drivers on serial.port; "
                            "realtime only)", choices=("sim", "serial"))
 

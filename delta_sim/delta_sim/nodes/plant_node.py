@@ -69,6 +69,10 @@ from delta_sim.nodes.plant_config import NODE_NAME, SERIAL_PREFIX, PlantNodeConf
 from delta_sim.stepping import InLoopController, LockstepStepper, Outcome, RealtimeStepper, SerialEventStepper
 from delta_sim.stepping.base import FloatArray, HoldFunction
 
+#: Real-time mode: the process's other threads (DDS) run this much below the loop's SCHED_FIFO priority
+#: (``delta hw``: loop 40, DDS 35, the trajectory and IK nodes 30).
+DDS_PRIORITY_BELOW = 5
+
 PARAMS = [*specs_from_settings(PlantNodeConfig), *specs_from_settings(SerialConfig, SERIAL_PREFIX)]
 
 _LEVELS = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
@@ -190,7 +194,10 @@ class PlantNode(LifecycleNode):
             self.kin = DeltaKinematics.from_robot(robot)
             self.loop = load_control_loop(cfg) if cfg.controller else None
             if cfg.time_mode == "realtime":  # before the backend starts its threads: they inherit it
-                apply_realtime_priority(self, cfg.realtime_priority)
+                # the DDS threads just below the loop: above the planners and clients (a writer lock
+                # held by a starved DDS thread stalled the loop 0.3 s), never ahead of the loop
+                apply_realtime_priority(self, cfg.realtime_priority, whole_process=True,
+                                        others_priority=max(1, cfg.realtime_priority - DDS_PRIORITY_BELOW))
             else:  # lockstep: every thread, the DDS ones that deliver the commands too
                 apply_realtime_priority(self, cfg.realtime_priority, whole_process=True)
             self.cfg, self.serial_cfg = cfg, serial

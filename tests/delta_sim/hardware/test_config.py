@@ -9,7 +9,7 @@ import pytest
 from delta_description.errors import ParameterError
 from delta_description.settings import add_flags, defaults_of, from_params, settings_of, values_from_flags
 from delta_sim.hardware import protocol as P
-from delta_sim.hardware.config import SerialConfig
+from delta_sim.hardware.config import SerialConfig, status_line_bits_per_s
 
 FIELDS = ("port", "baud", "rate_hz", "counts_per_rev", "gear_ratio", "direction", "offset_rad", "homing",
           "home_switch_rad", "homing_speed_rad_s", "homing_timeout_s", "status_timeout_s", "driver_watchdog_s",
@@ -22,7 +22,7 @@ def test_every_field_is_a_declared_setting_and_a_serial_parameter_except_rate() 
     assert tuple(name for name, _ in settings_of(SerialConfig)) == FIELDS
     params = defaults_of(SerialConfig, "serial.")
     assert set(params) == {f"serial.{n}" for n in FIELDS if n != "rate_hz"}  # rate_hz: the node's own
-    assert params["serial.baud"] == 460800 and params["serial.direction"] == [1.0, 1.0, 1.0]
+    assert params["serial.baud"] == 921600 and params["serial.direction"] == [1.0, 1.0, 1.0]
     for _, s in settings_of(SerialConfig):
         assert s.description and (s.param is None or s.param == "")
 
@@ -61,11 +61,24 @@ def test_from_ros_parameters_with_the_node_rate() -> None:
     ({"expected_boot_id": 1 << 32}, "expected_boot_id = 4294967296.0 is above the maximum"),
     ({"offset_rad": (0.0, float("nan"), 0.0)}, "offset_rad[1] must be a finite number"),
     ({"home_switch_rad": (0.0, 0.0)}, "home_switch_rad must have 3 values"),
+    # the line's capacity: 49-byte STATUS frames x 10 bits (8N1) x 1000 /s = 490 000 bit/s
+    ({"rate_hz": 1000.0, "baud": 460800}, "baud = 460800 cannot carry the drivers' STATUS stream at rate_hz = 1000: "
+                                          "49-byte frames need 490000 bit/s (8N1); raise the baud rate (boards and "
+                                          "bridge alike) or lower the rate to <= 940 Hz"),
+    ({"rate_hz": 2000.0}, "baud = 921600 cannot carry the drivers' STATUS stream at rate_hz = 2000"),
 ])
 def test_bad_values_are_refused_naming_value_and_limit(kw: dict, message: str) -> None:
     with pytest.raises(ParameterError, match="serial: ") as exc:
         SerialConfig(port="x", **kw)
     assert message in str(exc.value)
+
+
+def test_the_line_carries_the_status_stream_up_to_its_baud_rate() -> None:
+    # 460 800 baud carries 46 080 bytes/s = 940 STATUS frames/s: 500 Hz (53 %) and 940 Hz fit
+    assert status_line_bits_per_s(500.0) == 245000.0
+    for rate in (500.0, 940.0):
+        assert SerialConfig(port="x", baud=460800, rate_hz=rate).rate_hz == rate
+    assert SerialConfig(port="x", rate_hz=1000.0).baud == 921600  # the default carries delta hw's 1 kHz
 
 
 def test_driver_config() -> None:
