@@ -102,12 +102,16 @@ class _Probe:
         self.spinner.refresh()
         self._next_pass = 0.0
 
-    def start_plant(self) -> None:
-        """Start a paused plant once this probe hears the plant and the controller."""
+    def start_plant(self) -> float:
+        """Start a paused plant once this probe hears the plant and the controller; returns when the
+        request went out (``time.monotonic()``, s): what was received before it may be a previous
+        suite's last states, still queued in this probe's reader when :meth:`clear` ran."""
         self.spin(60.0, until=lambda: self.sub_state.get_publisher_count() >= 1
                   and self.sub_cmd.get_publisher_count() >= 1 and self.start.service_is_ready())
+        sent = time.monotonic()
         future = self.start.call_async(self.trigger.Request())
         self.spin(30.0, until=future.done)
+        return sent
 
     def quiet_for(self, seconds: float) -> bool:
         """No joint state received for ``seconds``."""
@@ -455,11 +459,20 @@ def main(argv: list[str] | None = None) -> int:
             probe.clear()
 
             def circle_measure(pids: dict[str, int]) -> None:
-                probe.start_plant()
+                cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
+                started = probe.start_plant()
+                # not the previous suite's last states (taken late, a stamp of 14 s first: RTF < 0)
+                for key in ("state", "cmd"):
+                    probe.rx[key][:] = [x for x in probe.rx[key] if x[1] >= started]
                 probe.spin(600.0, until=lambda: len(probe.rx["state"]) > 3000 or probe.quiet_for(3.0))
+                cpu_wall_s = time.monotonic() - started
+                cpu = {n: (cpu_time_s(p) - cpu0[n]) / cpu_wall_s * 100.0 for n, p in pids.items()}
                 first: dict[int, float] = {}
                 for stamp, t in probe.rx["state"]:
                     first.setdefault(stamp, t)  # re-sent states (while paused) count once
+                if len(first) < 2:
+                    _say("  lockstep, thesis-circle: no steps measured")
+                    return
                 st = sorted(first.items())
                 wall_s = st[-1][1] - st[0][1]
                 sim_s = (st[-1][0] - st[0][0]) * 1e-9
@@ -468,6 +481,8 @@ def main(argv: list[str] | None = None) -> int:
                               if len(steady) > 1 else float("nan"))
                 _say(f"  lockstep, thesis-circle (short, {args.controller}): {len(st)} steps in {wall_s:.2f} s "
                       f"-> real-time factor {sim_s / wall_s:.3f} (from t = 0.2 s: {steady_rtf:.3f})")
+                _say("    CPU, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
+                _say(f"    joint state -> command: {_pct(_latency(st, probe.rx['cmd']))}")
                 from delta_control.scenarios import run_scenario
 
                 t0 = time.perf_counter()
