@@ -43,6 +43,9 @@ from delta_bringup_scripts.cpu import cpu_time_s, thread_cpu_times_s
 from delta_bringup_scripts.ros_env import allocate_domain_id, ros_environment
 from delta_bringup_scripts.supervisor import Supervisor
 
+#: How many times the in-process runner is timed for the DDS / in-process ratio (median).
+INPROCESS_RUNS = 3
+
 
 def _say(text: str) -> None:
     print(text, flush=True)  # progress must show at once, also when piped
@@ -485,11 +488,17 @@ def main(argv: list[str] | None = None) -> int:
                 _say(f"    joint state -> command: {_pct(_latency(st, probe.rx['cmd']))}")
                 from delta_control.scenarios import run_scenario
 
-                t0 = time.perf_counter()
-                ref = run_scenario("thesis-circle", args.controller, short=True)
-                inproc_wall = time.perf_counter() - t0
-                inproc_rtf = float(ref.log.t[-1] - ref.log.t[0]) / inproc_wall
-                _say(f"  in-process runner, same scenario: {inproc_rtf:.3f}x real time ({inproc_wall:.2f} s); "
+                # timed INPROCESS_RUNS times, the median taken: one 0.6-1 s run swung 2.5-5.2x within
+                # an hour on this VM (docs/benchmarks.md, ros, session 10), and the ratio with it
+                rtfs = []
+                for _ in range(INPROCESS_RUNS):
+                    t0 = time.perf_counter()
+                    ref = run_scenario("thesis-circle", args.controller, short=True)
+                    rtfs.append(float(ref.log.t[-1] - ref.log.t[0]) / (time.perf_counter() - t0))
+                inproc_rtf = float(np.median(rtfs))
+                inproc_wall = float(ref.log.t[-1] - ref.log.t[0]) / inproc_rtf
+                _say(f"  in-process runner, same scenario: {inproc_rtf:.3f}x real time ({inproc_wall:.2f} s; median of "
+                     f"{INPROCESS_RUNS}, {min(rtfs):.3f}-{max(rtfs):.3f}x); "
                       f"DDS / in-process = {steady_rtf / inproc_rtf:.2f}")
 
             if args.only in (None, "circle"):
