@@ -27,6 +27,7 @@ import argparse
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -43,6 +44,10 @@ from delta_bringup_scripts.cpu import cpu_time_s, thread_cpu_times_s
 from delta_bringup_scripts.ros_env import allocate_domain_id, ros_environment
 from delta_bringup_scripts.supervisor import Supervisor
 
+#: Steps of the circle measurement (the plant's ``max_steps``: the short thesis circle, 3 s at 1 kHz).
+CIRCLE_STEPS = 3001
+#: How long the probe waits after the suite's endpoints appear before it starts a paused plant, s.
+START_SETTLE_S = 1.0
 #: How many times the in-process runner is timed for the DDS / in-process ratio (median).
 INPROCESS_RUNS = 3
 
@@ -69,7 +74,7 @@ class _Probe:
 
         self.rclpy = rclpy
         self.node = rclpy.create_node("delta_bench_probe", start_parameter_services=False)
-        self.rx: dict[str, list[tuple[int, float]]] = {"state": [], "cmd": [], "cart": [], "joint": []}
+        self.rx: dict[str, list[tuple[int, float]]] = {"state": [], "cmd": [], "cart": [], "joint": [], "clock": []}
         stamp = struct.Struct("<iI")  # builtin_interfaces/Time, first in every message here (after the CDR header)
 
         def rec(key: str) -> Callable[[bytes], None]:
@@ -81,8 +86,13 @@ class _Probe:
             return cb
 
         n = self.node
-        self.sub_state = n.create_subscription(JointState, ifc.JOINT_STATES, rec("state"), ifc.CONTROL_QOS, raw=True)
-        self.sub_cmd = n.create_subscription(JointState, ifc.JOINT_COMMAND, rec("cmd"), ifc.CONTROL_QOS, raw=True)
+        self._tick_subs = lambda: (
+            n.create_subscription(JointState, ifc.JOINT_STATES, rec("state"), ifc.CONTROL_QOS, raw=True),
+            n.create_subscription(JointState, ifc.JOINT_COMMAND, rec("cmd"), ifc.CONTROL_QOS, raw=True))
+        self.ticks: tuple[Any, ...] | None = self._tick_subs()
+        from rosgraph_msgs.msg import Clock
+
+        n.create_subscription(Clock, ifc.CLOCK, rec("clock"), ifc.CONTROL_QOS, raw=True)
         from std_srvs.srv import Trigger
 
         self.trigger = Trigger
@@ -105,20 +115,41 @@ class _Probe:
         self.spinner.refresh()
         self._next_pass = 0.0
 
+    def observe_ticks(self, on: bool) -> None:
+        """Subscribe to the per-tick topics (joint states and commands: the latencies), or drop them.
+        Their 2,000+ messages/s wake this process on the 2 cores the suite polls on (one sitting
+        showed the lockstep circle ~30 % slower watched, later ones nothing beyond the VM's noise:
+        docs/benchmarks.md, ros, session 10); /clock (every 10th tick) stays."""
+        if on and self.ticks is None:
+            self.ticks = self._tick_subs()
+        elif not on and self.ticks is not None:
+            for sub in self.ticks:
+                self.node.destroy_subscription(sub)
+            self.ticks = None
+        self.spinner.refresh()
+
     def start_plant(self) -> float:
-        """Start a paused plant once this probe hears the plant and the controller; returns when the
-        request went out (``time.monotonic()``, s): what was received before it may be a previous
-        suite's last states, still queued in this probe's reader when :meth:`clear` ran."""
-        self.spin(60.0, until=lambda: self.sub_state.get_publisher_count() >= 1
-                  and self.sub_cmd.get_publisher_count() >= 1 and self.start.service_is_ready())
+        """Start a paused plant once this probe sees the plant's joint states and the controller's
+        commands on the graph; returns when the request went out (``time.monotonic()``, s): what
+        was received before it may be a previous suite's, still queued in this probe's reader when
+        :meth:`clear` ran."""
+        from delta_description.ros import interfaces as ifc
+
+        n = self.node
+        self.spin(60.0, until=lambda: n.count_publishers(ifc.JOINT_STATES) >= 1
+                  and n.count_subscribers(ifc.JOINT_STATES) >= 1 + (self.ticks is not None)
+                  and n.count_publishers(ifc.JOINT_COMMAND) >= 1 and self.start.service_is_ready())
+        # the graph shows every endpoint a little before each pair has matched: started at once, the
+        # plant's first state was lost to the controller ("controller silent" for 1 s, then re-sent)
+        self.spin(START_SETTLE_S)
         sent = time.monotonic()
         future = self.start.call_async(self.trigger.Request())
         self.spin(30.0, until=future.done)
         return sent
 
-    def quiet_for(self, seconds: float) -> bool:
-        """No joint state received for ``seconds``."""
-        st = self.rx["state"]
+    def quiet_for(self, seconds: float, key: str = "state") -> bool:
+        """Nothing received on ``key`` (``rx``) for ``seconds``."""
+        st = self.rx[key]
         return bool(st) and time.monotonic() - st[-1][1] > seconds
 
     def clear(self) -> None:
@@ -462,17 +493,20 @@ def main(argv: list[str] | None = None) -> int:
             probe.clear()
 
             def circle_measure(pids: dict[str, int]) -> None:
+                # simulated time from /clock alone: watching every tick may slow the suite (observe_ticks)
+                # ends at the last step's /clock (the plant sends one every clock_every_steps, 10)
+                end_ns = (CIRCLE_STEPS - 1 - 10) * round(1e9 / args.rate)
                 cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
                 started = probe.start_plant()
-                # not the previous suite's last states (taken late, a stamp of 14 s first: RTF < 0)
-                for key in ("state", "cmd"):
-                    probe.rx[key][:] = [x for x in probe.rx[key] if x[1] >= started]
-                probe.spin(600.0, until=lambda: len(probe.rx["state"]) > 3000 or probe.quiet_for(3.0))
+                # not the previous suite's (taken late, a stamp of 14 s first: RTF < 0)
+                probe.rx["clock"][:] = [x for x in probe.rx["clock"] if x[1] >= started]
+                probe.spin(600.0, until=lambda: any(x[0] >= end_ns for x in probe.rx["clock"][-3:])
+                           or probe.quiet_for(3.0, "clock"))
                 cpu_wall_s = time.monotonic() - started
                 cpu = {n: (cpu_time_s(p) - cpu0[n]) / cpu_wall_s * 100.0 for n, p in pids.items()}
                 first: dict[int, float] = {}
-                for stamp, t in probe.rx["state"]:
-                    first.setdefault(stamp, t)  # re-sent states (while paused) count once
+                for stamp, t in probe.rx["clock"]:
+                    first.setdefault(stamp, t)  # re-sent (while paused) counts once
                 if len(first) < 2:
                     _say("  lockstep, thesis-circle: no steps measured")
                     return
@@ -482,10 +516,9 @@ def main(argv: list[str] | None = None) -> int:
                 steady = [x for x in st if x[0] >= 200_000_000]  # from t = 0.2 s: past the start-up
                 steady_rtf = ((steady[-1][0] - steady[0][0]) * 1e-9 / (steady[-1][1] - steady[0][1])
                               if len(steady) > 1 else float("nan"))
-                _say(f"  lockstep, thesis-circle (short, {args.controller}): {len(st)} steps in {wall_s:.2f} s "
-                      f"-> real-time factor {sim_s / wall_s:.3f} (from t = 0.2 s: {steady_rtf:.3f})")
+                _say(f"  lockstep, thesis-circle (short, {args.controller}): {sim_s:.2f} s simulated in {wall_s:.2f} s "
+                     f"({len(st)} /clock) -> real-time factor {sim_s / wall_s:.3f} (from t = 0.2 s: {steady_rtf:.3f})")
                 _say("    CPU, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
-                _say(f"    joint state -> command: {_pct(_latency(st, probe.rx['cmd']))}")
                 from delta_control.scenarios import run_scenario
 
                 # timed INPROCESS_RUNS times, the median taken: one 0.6-1 s run swung 2.5-5.2x within
@@ -502,10 +535,12 @@ def main(argv: list[str] | None = None) -> int:
                       f"DDS / in-process = {steady_rtf / inproc_rtf:.2f}")
 
             if args.only in (None, "circle"):
+                probe.observe_ticks(False)
                 _run_suite(SuiteConfig(controller=args.controller, rate_hz=args.rate, scenario="thesis-circle",
-                                       scenario_short=True, max_steps=3001, start_paused=True, plant_extra=prio,
+                                       scenario_short=True, max_steps=CIRCLE_STEPS, start_paused=True, plant_extra=prio,
                                        controller_extra=prio), env, probe,
                            circle_measure)
+                probe.observe_ticks(True)
             probe.clear()
 
             def realtime_measure() -> None:
