@@ -28,7 +28,8 @@ def set_realtime_priority(priority: int, whole_process: bool = False, others_pri
     A lower ``others_priority`` is for a loop that publishes from a SCHED_FIFO thread: the DDS
     threads it shares locks with (the writer's, taken by the threads that handle the readers'
     acknowledgements) must not wait behind normal processes -- a lock held by a starved normal
-    thread stalls the loop (priority inversion) --, nor, at the loop's own priority, queue the
+    thread stalls the loop (priority inversion; the likely cause of the 0.3 s stalls of ``delta hw``
+    at 1 kHz under load before, docs/benchmarks.md) --, nor, at the loop's own priority, queue the
     loop's thread behind them (SCHED_FIFO threads of equal priority do not preempt each other).
     """
     if priority <= 0:

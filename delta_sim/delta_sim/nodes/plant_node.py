@@ -194,8 +194,9 @@ class PlantNode(LifecycleNode):
             self.kin = DeltaKinematics.from_robot(robot)
             self.loop = load_control_loop(cfg) if cfg.controller else None
             if cfg.time_mode == "realtime":  # before the backend starts its threads: they inherit it
-                # the DDS threads just below the loop: above the planners and clients (a writer lock
-                # held by a starved DDS thread stalled the loop 0.3 s), never ahead of the loop
+                # the DDS threads just below the loop: above the planners and clients (at normal
+                # scheduling the 1 kHz loop stalled 0.3 s under load, most likely on a lock a starved
+                # DDS thread held), never ahead of the loop
                 apply_realtime_priority(self, cfg.realtime_priority, whole_process=True,
                                         others_priority=max(1, cfg.realtime_priority - DDS_PRIORITY_BELOW))
             else:  # lockstep: every thread, the DDS ones that deliver the commands too
