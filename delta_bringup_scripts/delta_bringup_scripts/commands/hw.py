@@ -25,8 +25,9 @@ if TYPE_CHECKING:
 HELP = "start the suite on the serial motor drivers (real robot or delta driver-emulator) instead of the plant"
 #: Default control rate with the controller in the bridge's loop, Hz. With readings stamped when the
 #: boards took them and the delay compensated, the loop tracks the circle better at 1 kHz than at
-#: 250 Hz (docs/benchmarks.md, "2026-12-25, session 10": RMS 0.026-0.035 mm against 0.035-0.048 mm
-#: quiet; 0.026-0.039 mm against 0.078-0.087 mm with one or two busy processes beside it). At 1 kHz
+#: 250 Hz (docs/benchmarks.md, hw, "sessions 8-10": RMS 0.026-0.035 mm against 0.035-0.048 mm
+#: quiet, one run of three circles up to 0.061; 0.026-0.039 mm against 0.078-0.087 mm with one or
+#: two busy processes beside it). At 1 kHz
 #: the emulator (~0.65-0.85 of a core) and the plant node (~0.7-0.8) take most of the 2 cores: the
 #: bridge's DDS threads run at SCHED_FIFO just below its loop (plant_node.DDS_PRIORITY_BELOW), which
 #: is what keeps a starved normal thread from stalling the loop. Real driver boards take the
