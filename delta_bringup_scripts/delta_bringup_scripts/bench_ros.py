@@ -117,9 +117,9 @@ class _Probe:
 
     def observe_ticks(self, on: bool) -> None:
         """Subscribe to the per-tick topics (joint states and commands: the latencies), or drop them.
-        Their 2,000+ messages/s wake this process on the 2 cores the suite polls on (one sitting
-        showed the lockstep circle ~30 % slower watched, later ones nothing beyond the VM's noise:
-        docs/benchmarks.md, ros, session 10); /clock (every 10th tick) stays."""
+        Their 2,000+ messages/s wake this process on the 2 cores the suite polls on: watched, the
+        lockstep circle ran ~25 % slower (median of 6 alternations; docs/benchmarks.md, ros,
+        session 10); /clock (every 10th tick) stays."""
         if on and self.ticks is None:
             self.ticks = self._tick_subs()
         elif not on and self.ticks is not None:
@@ -493,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
             probe.clear()
 
             def circle_measure(pids: dict[str, int]) -> None:
-                # simulated time from /clock alone: watching every tick may slow the suite (observe_ticks)
+                # simulated time from /clock alone: watching every tick slows the suite (observe_ticks)
                 # ends at the last step's /clock (the plant sends one every clock_every_steps, 10)
                 end_ns = (CIRCLE_STEPS - 1 - 10) * round(1e9 / args.rate)
                 cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
