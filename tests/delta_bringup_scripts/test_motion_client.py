@@ -1,7 +1,8 @@
 """The motion commands' logic without a running suite: when the client stops waiting (injected
-times), which crashed nodes ``delta sim --respawn`` restarts, and the refusals the CLI makes
-before it sends anything (no DDS involved); and the client over DDS with a publisher process: it
-takes every tool sample of a fast stream and its service calls are answered."""
+times), which crashed nodes ``delta sim --respawn`` restarts, the refusals the CLI makes before it
+sends anything, and the tracking error the commands print (no DDS involved); and the client over
+DDS with a publisher process: it takes every tool sample of a fast stream and its service calls
+are answered."""
 
 from __future__ import annotations
 
@@ -10,11 +11,12 @@ import sys
 import time
 import warnings
 
+import numpy as np
 import pytest
 
 from delta_bringup_scripts.bringup import SuiteConfig
 from delta_bringup_scripts.cli import main
-from delta_bringup_scripts.commands._motion import LoopProgress
+from delta_bringup_scripts.commands._motion import LoopProgress, Watch, tracking_error
 from delta_bringup_scripts.commands.sim import MAX_RESPAWNS, check_respawn, respawn_refusal
 from delta_description.errors import InputError
 
@@ -54,6 +56,50 @@ def test_progress_notices_silent_setpoints() -> None:
     p.setpoint(1.0)
     assert p.give_up(6.0) is None
     assert p.give_up(6.5) == "no set-point from the trajectory node for 5.5 s (is it running?)"
+
+
+MS = 1_000_000  # ns
+
+
+def _circle(t_ns: np.ndarray) -> np.ndarray:
+    """A tool path (m) at ``t_ns``: 0.1 m radius, 0.5 Hz, so linear interpolation over 1 ms errs by
+    ~0.1 * (pi * 1e-3)^2 / 8 = 1.2e-7 m at most."""
+    w = 2.0 * np.pi * 0.5 * t_ns * 1e-9
+    return np.stack([0.1 * np.cos(w), 0.1 * np.sin(w), np.full_like(w, -0.7)], axis=1)
+
+
+def test_tracking_error_lockstep_counts_the_periods_it_missed() -> None:
+    ticks = np.arange(1, 3001) * MS  # 3 s at 1 kHz, shared stamps (lockstep)
+    desired = _circle(ticks)
+    offset = np.array([3e-5, 0.0, -4e-5])  # 0.05 mm
+    w = Watch(desired={int(t): p for t, p in zip(ticks, desired, strict=True)})
+    w.ee = {int(t): p + offset for t, p in zip(ticks, desired, strict=True)}
+    rms, med, mx, n, span = tracking_error(w, since_ns=0)
+    assert (n, span) == (3000, 3000)
+    assert rms == pytest.approx(5e-5, rel=1e-9) and med == pytest.approx(5e-5, rel=1e-9) and mx == pytest.approx(5e-5)
+    for t in ticks[1000:2000]:  # a client that fell behind for 1 s
+        del w.ee[int(t)]
+    assert tracking_error(w, since_ns=0)[3:] == (2000, 3000)
+    assert tracking_error(w, since_ns=int(ticks[2500]))[3:] == (499, 499)  # after tick 2501 ms
+
+
+def test_tracking_error_realtime_interpolates_the_setpoint_at_each_reading() -> None:
+    ticks = np.arange(0, 2001) * MS  # the set-point grid
+    rng = np.random.default_rng(7)
+    readings = ticks[10:1990] + rng.integers(0, MS, ticks[10:1990].size)  # the plant's own stamps, jittered
+    w = Watch(desired={int(t): p for t, p in zip(ticks, _circle(ticks), strict=True)})
+    w.ee = {int(t): p for t, p in zip(readings, _circle(readings), strict=True)}
+    _, _, mx, n, span = tracking_error(w, since_ns=0)
+    assert n == readings.size and abs(span - n) <= 1  # one reading per period
+    assert mx < 1.3e-7  # the interpolation's own error on this path (see _circle)
+    for t in readings[::2]:  # every other reading lost
+        del w.ee[int(t)]
+    rms2, _, _, n2, span2 = tracking_error(w, since_ns=0)
+    assert n2 == readings.size // 2 and abs(span2 - 2 * n2) <= 2 and rms2 < 1.3e-7
+    for t in ticks[500:520]:  # 20 set-points missing: no reading between ticks 499 and 520 is compared
+        del w.desired[int(t)]
+    inside = sum(1 for t in w.ee if ticks[499] < t < ticks[520])
+    assert inside >= 8 and tracking_error(w, since_ns=0)[3] == n2 - inside
 
 
 def test_respawn_restarts_the_controller_only() -> None:

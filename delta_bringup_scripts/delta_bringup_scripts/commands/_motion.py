@@ -366,30 +366,44 @@ class MotionClient:
         p = self.watch.last_ee
         return math.nan if p is None or goal is None else float(np.linalg.norm(p - goal))
 
-    def tracking_error(self, since_ns: int) -> tuple[float, float, float, int]:
-        """RMS, median and max |measured - desired| tool position (m) over stamps after ``since_ns``,
-        and the number of samples compared."""
-        w = self.watch
-        common = sorted(t for t in w.ee.keys() & w.desired.keys() if t > since_ns)
-        n_ee = sum(1 for t in w.ee if t > since_ns)
-        if common and len(common) >= n_ee // 2:  # lockstep: measured and desired share the stamps t_k
-            e = np.linalg.norm(np.stack([w.ee[t] - w.desired[t] for t in common]), axis=1)
-            return _stats(e)
-        # realtime: the plant stamps its own ticks; compare with the set-point interpolated linearly
-        # at each measurement's stamp between the two ticks around it (at most 1.5 periods apart)
-        from delta_bringup_scripts.bag.analyze import interpolate_at
+    def tracking_error(self, since_ns: int) -> tuple[float, float, float, int, int]:
+        """:func:`tracking_error` of what this client heard."""
+        return tracking_error(self.watch, since_ns)
 
-        ds = np.array(sorted(t for t in w.desired if t > since_ns), dtype=np.int64)
-        es = np.array(sorted(t for t in w.ee if t > since_ns), dtype=np.int64)
-        if ds.size < 2 or es.size == 0:
-            return math.nan, math.nan, math.nan, 0
-        period = int(np.median(np.diff(ds)))
-        desired = interpolate_at(ds, np.stack([w.desired[int(t)] for t in ds]), es, period + period // 2)
-        ok = np.isfinite(desired).all(axis=1)
-        if not ok.any():
-            return math.nan, math.nan, math.nan, 0
-        measured = np.stack([w.ee[int(t)] for t in es[ok]])
-        return _stats(np.linalg.norm(measured - desired[ok], axis=1))
+
+def tracking_error(w: Watch, since_ns: int) -> tuple[float, float, float, int, int]:
+    """RMS, median and max |measured - desired| tool position (m) in ``w`` over stamps after ``since_ns``,
+    the number of samples compared, and the number of control periods the compared span holds
+    (set-point ticks from the first to the last sample: fewer samples than that = tool
+    positions this client did not get: it fell behind, starved of CPU next to a real-time loop, or
+    the suite did not publish them)."""
+    common = sorted(t for t in w.ee.keys() & w.desired.keys() if t > since_ns)
+    n_ee = sum(1 for t in w.ee if t > since_ns)
+    if common and len(common) >= n_ee // 2:  # lockstep: measured and desired share the stamps t_k
+        e = np.linalg.norm(np.stack([w.ee[t] - w.desired[t] for t in common]), axis=1)
+        span = sum(1 for t in w.desired if common[0] <= t <= common[-1])
+        return (*_stats(e), span)
+    # realtime: the plant stamps its own ticks; compare with the set-point interpolated linearly
+    # at each measurement's stamp between the two ticks around it (at most 1.5 periods apart)
+    from delta_bringup_scripts.bag.analyze import interpolate_at
+
+    ds = np.array(sorted(t for t in w.desired if t > since_ns), dtype=np.int64)
+    es = np.array(sorted(t for t in w.ee if t > since_ns), dtype=np.int64)
+    if ds.size < 2 or es.size == 0:
+        return math.nan, math.nan, math.nan, 0, 0
+    period = int(np.median(np.diff(ds)))
+    desired = interpolate_at(ds, np.stack([w.desired[int(t)] for t in ds]), es, period + period // 2)
+    ok = np.isfinite(desired).all(axis=1)
+    if not ok.any():
+        return math.nan, math.nan, math.nan, 0, 0
+    measured = np.stack([w.ee[int(t)] for t in es[ok]])
+    first, last = es[ok][0], es[ok][-1]
+    span = int(np.count_nonzero((ds >= first) & (ds <= last)))
+    return (*_stats(np.linalg.norm(measured - desired[ok], axis=1)), span)
+
+
+#: ``delta circle`` etc. say so when they compared fewer than this share of the control periods.
+MISSED_SHARE = 0.95
 
 
 def _stats(e: np.ndarray) -> tuple[float, float, float, int]:
@@ -414,7 +428,7 @@ def run_motion(name: str, args: argparse.Namespace) -> int:
         start_stamp = max(client.watch.ee, default=0)
         res = client.wait_done(None, args.tolerance, args.timeout, args.stall_timeout,
                                lambda line: print(f"delta {name}: {line}", flush=True))
-        rms, med, mx, n = client.tracking_error(start_stamp)
+        rms, med, mx, n, span = client.tracking_error(start_stamp)
         took = time.monotonic() - t_wall
         if res.stopped is not None:
             print(f"delta {name}: gave up: {res.stopped}", flush=True)
@@ -422,8 +436,10 @@ def run_motion(name: str, args: argparse.Namespace) -> int:
         if not res.done:
             print(f"delta {name}: not finished after {args.timeout:g} s")
             return EXIT_TIMEOUT
+        missed = (f" ({n} of the {span} control periods: the others' tool positions did not reach this client)"
+                  if n < MISSED_SHARE * span else "")
         print(f"delta {name}: done in {took:.1f} s wall; tracking error over {n} samples: "
-              f"RMS {rms * 1e3:.4f} mm, median {med * 1e3:.4f} mm, max {mx * 1e3:.4f} mm")
+              f"RMS {rms * 1e3:.4f} mm, median {med * 1e3:.4f} mm, max {mx * 1e3:.4f} mm{missed}")
         return 0
     finally:
         client.close()
