@@ -64,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{CONTROLLER_NODE_RATE_HZ:g} with --controller-node, whose loop closes over DDS; the "
                              "line must carry it: 1 kHz needs --baud >= 490000. With delta driver-emulator on the "
                              "same 2-core machine, 1 kHz leaves ~0.3 core to everything else: beside a busy "
-                             "process the commands then take tens of seconds; --rate 250 leaves ~0.8-1 core and "
+                             "process the commands can take tens of seconds; --rate 250 leaves ~0.8-1 core and "
                              "tracks ~2x worse. docs/benchmarks.md, hw)")
     group = parser.add_argument_group("serial drivers (the plant node's serial.* parameters)")
     add_flags(group, SerialConfig, defaults={"counts_per_rev": "the robot's actuator", "gear_ratio":
