@@ -56,6 +56,23 @@ def _say(text: str) -> None:
     print(text, flush=True)  # progress must show at once, also when piped
 
 
+class _CpuWindow:
+    """The CPU time the processes ``pids`` (name -> pid) take from now on, % of one core."""
+
+    def __init__(self, pids: dict[str, int]) -> None:
+        self.pids = pids
+        self.t0 = time.monotonic()
+        self.cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
+
+    def shares(self) -> dict[str, float]:
+        wall_s = time.monotonic() - self.t0
+        return {n: (cpu_time_s(p) - self.cpu0[n]) / wall_s * 100.0 for n, p in self.pids.items()}
+
+    def line(self) -> str:
+        """``shares()`` as ``name NN, ...``."""
+        return ", ".join(f"{n} {c:.0f}" for n, c in self.shares().items())
+
+
 class _Probe:
     """Receive times of the suite's messages, as cheaply as the nodes take them (raw bytes, the
     header stamp read at its fixed offset, a LeanSpinner): a probe on the executor with message
@@ -128,11 +145,11 @@ class _Probe:
             self.ticks = None
         self.spinner.refresh()
 
-    def start_plant(self) -> float:
+    def start_plant(self) -> None:
         """Start a paused plant once this probe sees the plant's joint states and the controller's
-        commands on the graph; returns when the request went out (``time.monotonic()``, s): what
-        was received before it may be a previous suite's, still queued in this probe's reader when
-        :meth:`clear` ran."""
+        commands on the graph, :meth:`clear` first: what was received until then may be a previous
+        suite's last messages, still queued in this probe's readers when it last cleared (taken
+        late, a /clock stamp of 14 s came first: a negative real-time factor)."""
         from delta_description.ros import interfaces as ifc
 
         n = self.node
@@ -142,10 +159,9 @@ class _Probe:
         # the graph shows every endpoint a little before each pair has matched: started at once, the
         # plant's first state was lost to the controller ("controller silent" for 1 s, then re-sent)
         self.spin(START_SETTLE_S)
-        sent = time.monotonic()
+        self.clear()
         future = self.start.call_async(self.trigger.Request())
         self.spin(30.0, until=future.done)
-        return sent
 
     def quiet_for(self, seconds: float, key: str = "state") -> bool:
         """Nothing received on ``key`` (``rx``) for ``seconds``."""
@@ -318,19 +334,19 @@ def _hw_measure(args: argparse.Namespace, env: dict[str, str], flags: list[str])
         pids = {"emulator": emu.proc.pid, **hw.pids()}
         plant_pid = pids.get("plant_node")
         for k in range(args.circles):
-            cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
             threads0 = thread_cpu_times_s(plant_pid) if plant_pid else {}
             cart.start()
-            t0 = time.monotonic()
+            cpu = _CpuWindow(pids)
+            t0 = cpu.t0
             out = run_delta(["circle", "--timeout", "60"], env, 120.0)
+            cpu_line = cpu.line()
             t1 = time.monotonic()
             wall = t1 - t0
-            cpu = {n: (cpu_time_s(p) - cpu0[n]) / wall * 100.0 for n, p in pids.items()}
             m = re.search(r"over (\d+) samples: RMS ([0-9.]+) mm, median ([0-9.]+) mm, max ([0-9.]+) mm", out.stdout)
             res = (f"RMS {m.group(2)} mm, median {m.group(3)} mm, max {m.group(4)} mm ({m.group(1)} samples)"
                    if m else f"no result (exit {out.returncode}): {out.stdout[-300:]} {out.stderr[-300:]}")
             _say(f"    circle {k + 1}: {res}")
-            _say("      CPU over the circle, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
+            _say(f"      CPU over the circle, % of one core: {cpu_line}")
             if plant_pid:
                 split = _thread_split(plant_pid, threads0, thread_cpu_times_s(plant_pid), wall)
                 _say(f"      plant node by thread, % of one core: {split}")
@@ -468,10 +484,9 @@ def main(argv: list[str] | None = None) -> int:
             def lockstep_measure(pids: dict[str, int]) -> None:
                 probe.spin(30.0, until=lambda: len(probe.rx["state"]) > 200)  # past start-up
                 probe.clear()
-                cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
-                t0 = time.monotonic()
+                cpu = _CpuWindow(pids)
                 probe.spin(args.seconds)
-                cpu = {n: (cpu_time_s(p) - cpu0[n]) / (time.monotonic() - t0) * 100.0 for n, p in pids.items()}
+                cpu_line = cpu.line()
                 st = probe.rx["state"]
                 if len(st) < 2:
                     _say("  lockstep: no steps measured")
@@ -480,7 +495,7 @@ def main(argv: list[str] | None = None) -> int:
                 wall_s = st[-1][1] - st[0][1]
                 _say(f"  lockstep, holding:  {len(st)} steps in {wall_s:.2f} s wall -> "
                       f"{len(st) / wall_s:.0f} steps/s, real-time factor {sim_s / wall_s:.3f}")
-                _say("    CPU, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
+                _say(f"    CPU, % of one core: {cpu_line}")
                 _say(f"    joint state -> command: {_pct(_latency(st, probe.rx['cmd']))}")
                 _say(f"    Cartesian set-point -> joint set-point (IK node): "
                       f"{_pct(_latency(probe.rx['cart'], probe.rx['joint']))}")
@@ -493,17 +508,16 @@ def main(argv: list[str] | None = None) -> int:
             probe.clear()
 
             def circle_measure(pids: dict[str, int]) -> None:
+                from delta_sim.nodes.plant_config import PlantNodeConfig
+
                 # simulated time from /clock alone: watching every tick slows the suite (observe_ticks)
-                # ends at the last step's /clock (the plant sends one every clock_every_steps, 10)
-                end_ns = (CIRCLE_STEPS - 1 - 10) * round(1e9 / args.rate)
-                cpu0 = {n: cpu_time_s(p) for n, p in pids.items()}
-                started = probe.start_plant()
-                # not the previous suite's (taken late, a stamp of 14 s first: RTF < 0)
-                probe.rx["clock"][:] = [x for x in probe.rx["clock"] if x[1] >= started]
+                # ends at the last step's /clock (the plant sends one every clock_every_steps)
+                end_ns = (CIRCLE_STEPS - 1 - PlantNodeConfig().clock_every_steps) * round(1e9 / args.rate)
+                probe.start_plant()
+                cpu = _CpuWindow(pids)
                 probe.spin(600.0, until=lambda: any(x[0] >= end_ns for x in probe.rx["clock"][-3:])
                            or probe.quiet_for(3.0, "clock"))
-                cpu_wall_s = time.monotonic() - started
-                cpu = {n: (cpu_time_s(p) - cpu0[n]) / cpu_wall_s * 100.0 for n, p in pids.items()}
+                cpu_line = cpu.line()
                 first: dict[int, float] = {}
                 for stamp, t in probe.rx["clock"]:
                     first.setdefault(stamp, t)  # re-sent (while paused) counts once
@@ -518,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
                               if len(steady) > 1 else float("nan"))
                 _say(f"  lockstep, thesis-circle (short, {args.controller}): {sim_s:.2f} s simulated in {wall_s:.2f} s "
                      f"({len(st)} /clock) -> real-time factor {sim_s / wall_s:.3f} (from t = 0.2 s: {steady_rtf:.3f})")
-                _say("    CPU, % of one core: " + ", ".join(f"{n} {c:.0f}" for n, c in cpu.items()))
+                _say(f"    CPU, % of one core: {cpu_line}")
                 from delta_control.scenarios import run_scenario
 
                 # timed INPROCESS_RUNS times, the median taken: one 0.6-1 s run swung 2.5-5.2x within
@@ -527,9 +541,10 @@ def main(argv: list[str] | None = None) -> int:
                 for _ in range(INPROCESS_RUNS):
                     t0 = time.perf_counter()
                     ref = run_scenario("thesis-circle", args.controller, short=True)
-                    rtfs.append(float(ref.log.t[-1] - ref.log.t[0]) / (time.perf_counter() - t0))
+                    ref_sim_s = float(ref.log.t[-1] - ref.log.t[0])
+                    rtfs.append(ref_sim_s / (time.perf_counter() - t0))
                 inproc_rtf = float(np.median(rtfs))
-                inproc_wall = float(ref.log.t[-1] - ref.log.t[0]) / inproc_rtf
+                inproc_wall = ref_sim_s / inproc_rtf
                 _say(f"  in-process runner, same scenario: {inproc_rtf:.3f}x real time ({inproc_wall:.2f} s; median of "
                      f"{INPROCESS_RUNS}, {min(rtfs):.3f}-{max(rtfs):.3f}x); "
                       f"DDS / in-process = {steady_rtf / inproc_rtf:.2f}")

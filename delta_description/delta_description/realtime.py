@@ -58,9 +58,10 @@ def set_realtime_priority(priority: int, whole_process: bool = False, others_pri
         return f"SCHED_FIFO {priority} refused ({exc.strerror or exc}): normal scheduling"
     if not whole_process:
         return f"SCHED_FIFO priority {priority}"
+    n_others = max(0, threads - 1)  # the calling thread was among those set
     if others == priority:
-        return f"SCHED_FIFO priority {priority}, every thread of the process ({threads - 1} others)"
-    return f"SCHED_FIFO priority {priority}, the process's {threads - 1} other threads at {others}"
+        return f"SCHED_FIFO priority {priority}, every thread of the process ({n_others} others)"
+    return f"SCHED_FIFO priority {priority}, the process's {n_others} other threads at {others}"
 
 
 __all__ = ["set_realtime_priority"]

@@ -63,7 +63,8 @@ MS = 1_000_000  # ns
 
 def _circle(t_ns: np.ndarray) -> np.ndarray:
     """A tool path (m) at ``t_ns``: 0.1 m radius, 0.5 Hz, so linear interpolation over 1 ms errs by
-    ~0.1 * (pi * 1e-3)^2 / 8 = 1.2e-7 m at most."""
+    h^2 |p''| / 8 = (1e-3)^2 * 0.1 * pi^2 / 8 = 1.234e-7 m at most (plus terms of order h^3 |p'''|, ~3e-10:
+    the bounds of 1.3e-7 below)."""
     w = 2.0 * np.pi * 0.5 * t_ns * 1e-9
     return np.stack([0.1 * np.cos(w), 0.1 * np.sin(w), np.full_like(w, -0.7)], axis=1)
 
@@ -75,7 +76,7 @@ def test_tracking_error_lockstep_counts_the_periods_it_missed() -> None:
     w = Watch(desired={int(t): p for t, p in zip(ticks, desired, strict=True)})
     w.ee = {int(t): p + offset for t, p in zip(ticks, desired, strict=True)}
     rms, med, mx, n, span = tracking_error(w, since_ns=0)
-    assert (n, span) == (3000, 3000)
+    assert (n, span) == (3000, 3000)  # every tick, shared stamps: exact
     assert rms == pytest.approx(5e-5, rel=1e-9) and med == pytest.approx(5e-5, rel=1e-9) and mx == pytest.approx(5e-5)
     for t in ticks[1000:2000]:  # a client that fell behind for 1 s
         del w.ee[int(t)]
@@ -86,19 +87,26 @@ def test_tracking_error_lockstep_counts_the_periods_it_missed() -> None:
 def test_tracking_error_realtime_interpolates_the_setpoint_at_each_reading() -> None:
     ticks = np.arange(0, 2001) * MS  # the set-point grid
     rng = np.random.default_rng(7)
-    readings = ticks[10:1990] + rng.integers(0, MS, ticks[10:1990].size)  # the plant's own stamps, jittered
+    # the plant's own stamps, jittered: reading j in [10 + j, 11 + j) ms, between two set-points
+    readings = ticks[10:1990] + rng.integers(0, MS, ticks[10:1990].size)
     w = Watch(desired={int(t): p for t, p in zip(ticks, _circle(ticks), strict=True)})
     w.ee = {int(t): p for t, p in zip(readings, _circle(readings), strict=True)}
     _, _, mx, n, span = tracking_error(w, since_ns=0)
-    assert n == readings.size and abs(span - n) <= 1  # one reading per period
+    # one reading per period; the span counts the ticks from the first reading (in [10, 11) ms) to
+    # the last (in [1989, 1990) ms): 1979, or 1980 if the first fell on 10 ms, against n = 1980
+    assert n == readings.size and abs(span - n) <= 1
     assert mx < 1.3e-7  # the interpolation's own error on this path (see _circle)
     for t in readings[::2]:  # every other reading lost
         del w.ee[int(t)]
     rms2, _, _, n2, span2 = tracking_error(w, since_ns=0)
+    # readings[1::2] stay: 1980 // 2 = 990, exactly. The span: the ticks from the first kept reading
+    # (in [11, 12) ms) to the last (in [1989, 1990) ms), 1978 or 1979, against 2 * n2 = 1980. The RMS
+    # is at most the interpolation's own error (see _circle)
     assert n2 == readings.size // 2 and abs(span2 - 2 * n2) <= 2 and rms2 < 1.3e-7
     for t in ticks[500:520]:  # 20 set-points missing: no reading between ticks 499 and 520 is compared
         del w.desired[int(t)]
     inside = sum(1 for t in w.ee if ticks[499] < t < ticks[520])
+    # the kept readings in (499, 520) ms: odd j from 489 to 509, 10 or 11 of them (the first may fall on 499 ms)
     assert inside >= 8 and tracking_error(w, since_ns=0)[3] == n2 - inside
 
 

@@ -396,9 +396,9 @@ def tracking_error(w: Watch, since_ns: int) -> tuple[float, float, float, int, i
     ok = np.isfinite(desired).all(axis=1)
     if not ok.any():
         return math.nan, math.nan, math.nan, 0, 0
-    measured = np.stack([w.ee[int(t)] for t in es[ok]])
-    first, last = es[ok][0], es[ok][-1]
-    span = int(np.count_nonzero((ds >= first) & (ds <= last)))
+    compared = es[ok]
+    measured = np.stack([w.ee[int(t)] for t in compared])
+    span = int(np.count_nonzero((ds >= compared[0]) & (ds <= compared[-1])))
     return (*_stats(np.linalg.norm(measured - desired[ok], axis=1)), span)
 
 

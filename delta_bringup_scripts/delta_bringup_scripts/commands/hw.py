@@ -46,7 +46,7 @@ def rate_hz(args: argparse.Namespace) -> float:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from delta_description.settings import add_flags
-    from delta_sim.hardware.config import SerialConfig
+    from delta_sim.hardware.config import SerialConfig, status_line_bits_per_s
 
     parser.add_argument("--controller", choices=("pid", "pdg", "ctc", "mpc"), default=None,
                         help="control law (default ctc: computed torque, run by the bridge on every status frame; "
@@ -62,7 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
                         help=f"status/command exchange rate = control rate (default {IN_LOOP_RATE_HZ:g}, "
                              f"{CONTROLLER_NODE_RATE_HZ:g} with --controller-node, whose loop closes over DDS; the "
-                             "line must carry it: 1 kHz needs --baud >= 490000. With delta driver-emulator on the "
+                             f"line must carry it: 1 kHz needs --baud >= {status_line_bits_per_s(1000.0):.0f}. With "
+                             "delta driver-emulator on the "
                              "same 2-core machine, 1 kHz leaves ~0.3 core to everything else: beside a busy "
                              "process the commands can take tens of seconds; --rate 250 leaves ~0.8-1 core and "
                              "tracks ~2x worse. docs/benchmarks.md, hw)")

@@ -54,7 +54,7 @@ class SerialConfig:
 
     port: str = setting("", "serial device of the driver boards (e.g. /dev/ttyUSB0)", flag="--port")
     baud: int = setting(921600, "baud rate (8N1; a pseudo-terminal ignores it, but it must carry the STATUS "
-                        "stream of rate_hz: 490 bits per frame)", unit="baud", min=9600,
+                        f"stream of rate_hz: {status_line_bits_per_s(1.0):.0f} bits per frame)", unit="baud", min=9600,
                         max=12_000_000, flag="--baud")
     rate_hz: float = setting(500.0, "status/command exchange rate asked of the drivers (their status periods "
                              "are 0.5..20 ms)", unit="Hz", min=50.0, max=2000.0, param=None)
