@@ -38,8 +38,7 @@ from delta_sim.hardware.emulator import DriverEmulator
 BIN = Path(sys.executable).parent
 pytestmark = pytest.mark.system
 #: Tracking of the circle over the emulated hardware (delta hw defaults: computed torque in the
-#: bridge's loop, motor actuation, moves >= 0.6 s; 250 Hz then, 1 kHz since 2026-12-25, which
-#: tracks at ~0.03 mm RMS: docs/benchmarks.md), approach included, as this test runs
+#: bridge's loop, motor actuation, 250 Hz, moves >= 0.6 s), approach included, as this test runs
 #: it (recording). Measured on the project VM (2026-12-14): with the recorder (7 runs) median
 #: 0.18-1.34 mm, RMS 0.37-5.0 mm, max 3.0-20 mm; without it (5 runs) median 0.09-0.20 mm, RMS
 #: 0.17-0.93 mm. The recorder's CPU (2 cores shared by the emulator, three nodes and the recorder)

@@ -23,16 +23,17 @@ if TYPE_CHECKING:
     from delta_sim.hardware.config import SerialConfig
 
 HELP = "start the suite on the serial motor drivers (real robot or delta driver-emulator) instead of the plant"
-#: Default control rate with the controller in the bridge's loop, Hz. With readings stamped when the
-#: boards took them and the delay compensated, the loop tracks the circle better at 1 kHz than at
-#: 250 Hz (docs/benchmarks.md, hw, "sessions 8-10": RMS 0.026-0.035 mm against 0.035-0.048 mm
-#: quiet, one run of three circles up to 0.061; 0.026-0.039 mm against 0.078-0.087 mm with one or
-#: two busy processes beside it). At 1 kHz
-#: the emulator (~0.65-0.85 of a core) and the plant node (~0.7-0.8) take most of the 2 cores: the
-#: bridge's DDS threads run at SCHED_FIFO just below its loop (plant_node.DDS_PRIORITY_BELOW), which
-#: is what keeps a starved normal thread from stalling the loop. Real driver boards take the
-#: emulator's share off the host. 1 kHz needs 921 600 baud (SerialConfig checks the line).
-IN_LOOP_RATE_HZ = 1000.0
+#: Default control rate with the controller in the bridge's loop, Hz. The loop tracks the circle
+#: better at 1 kHz (``--rate 1000``) than at 250 Hz (docs/benchmarks.md, hw, "sessions 8-10": RMS
+#: 0.026-0.035 mm against 0.035-0.048 mm quiet; 0.026-0.039 against 0.078-0.087 with a busy process
+#: beside it), the bridge's DDS threads at SCHED_FIFO just below its loop
+#: (plant_node.DDS_PRIORITY_BELOW). But beside the emulator on 2 cores the SCHED_FIFO loops then take
+#: ~1.6 cores and leave ~0.3 to everything else: with the recorder running, `delta circle` took 30-36
+#: s and received 100-200 tool positions in a slow hour, which failed the fresh-clone CI of c68f3e8
+#: (test_new_user_session_target_and_circle, twice). So 250 Hz stays the default on this machine;
+#: real driver boards take the emulator's share off the host (1 kHz needs 921 600 baud, which
+#: SerialConfig checks).
+IN_LOOP_RATE_HZ = 250.0
 #: ... and with ``--controller-node`` (the loop closed over DDS), Hz.
 CONTROLLER_NODE_RATE_HZ = 250.0
 
@@ -64,9 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{CONTROLLER_NODE_RATE_HZ:g} with --controller-node, whose loop closes over DDS; the "
                              f"line must carry it: 1 kHz needs --baud >= {status_line_bits_per_s(1000.0):.0f}. With "
                              "delta driver-emulator on the "
-                             "same 2-core machine, 1 kHz leaves ~0.3 core to everything else: beside a busy "
-                             "process the commands can take tens of seconds; --rate 250 leaves ~0.8-1 core and "
-                             "tracks ~2x worse. docs/benchmarks.md, hw)")
+                             "same 2-core machine, 1 kHz tracks ~2x better but leaves ~0.3 core to everything else: "
+                             "with the recorder or a busy process the commands can take tens of seconds; 250 Hz "
+                             "leaves ~0.8-1 core. docs/benchmarks.md, hw)")
     group = parser.add_argument_group("serial drivers (the plant node's serial.* parameters)")
     add_flags(group, SerialConfig, defaults={"counts_per_rev": "the robot's actuator", "gear_ratio":
                                              "the robot's actuator"})
